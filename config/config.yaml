@@ -28,6 +28,8 @@ resources:
 counterparts:            # ECT data: mirrored / shifted counterparts, replayed and filtered
   center: [0.0, 0.0]     # workspace centre (x, y) in m that mirrors reflect through
   max_sources_per_task: null   # transform at most this many demos per task (null: all)
+  replay_step_factor: 1.5      # abandon a replay after ceil(1.5 * source length) + margin steps (null: 900)
+  replay_step_margin: 50
   transforms:            # per-suite families (paper Table ect_transform_provenance)
     spatial:             # mirrors
       - {name: mirror_x, mirror: x, shift: [0.0, 0.0]}            # front-back
@@ -75,6 +77,7 @@ eval:                    # perturbation-cell evaluation (LIBERO-PRO protocol, pa
   n_envs: 8              # envs stepped in lockstep, one batched policy call per replan
   n_exec: 8              # actions of a chunk executed open-loop before replanning
   settle_steps: 10       # zero actions (gripper open) before the policy acts
+  terminate_on_success: true  # end an episode when its goals hold (LIBERO's done); success = predicate at termination
   horizon: null          # policy steps per episode; null = per-suite defaults (ectlab.eval.rollout)
   torch_threads: 1       # inference threads (1 is fastest for this small policy on 2 cores)
   threads: 1             # Snakemake threads per evaluation job

@@ -22,6 +22,7 @@ per transform and the failures' summaries.
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 import traceback
@@ -57,6 +58,17 @@ def achieved_actions(rec: EpisodeRecorder, final_pos: np.ndarray) -> np.ndarray:
     out = cmd.copy()
     out[:, :3] = np.clip((pos[1:] - pos[:-1]) / POS_SCALE, -1.0, 1.0)
     return out.astype(np.float32)
+
+
+MAX_REPLAY_STEPS = 900   # absolute cap on one replay's tracking steps (= the expert's)
+
+
+def replay_step_cap(source_length: int, factor: float | None, margin: int) -> int:
+    """Tracking-step budget of one replay: ceil(factor * source_length) + margin, at most
+    :data:`MAX_REPLAY_STEPS` (``factor=None``: the cap itself)."""
+    if factor is None:
+        return MAX_REPLAY_STEPS
+    return int(min(MAX_REPLAY_STEPS, math.ceil(float(factor) * int(source_length)) + int(margin)))
 
 
 def replay_counterpart(source: h5py.Group, transform: Transform, goals, image_size: int,
@@ -109,8 +121,16 @@ def action_discrepancy(src_actions: np.ndarray, cp_actions: np.ndarray, cp_comma
 
 def build_counterparts(demo_path: str, out_path: str, pairs_path: str, summary_path: str,
                        transforms: list[Transform], image_size: int, control_hz: float,
-                       physics_dt: float, max_sources: int | None = None) -> dict:
-    """Construct, replay and filter counterparts of every demo in ``demo_path``."""
+                       physics_dt: float, max_sources: int | None = None,
+                       step_factor: float | None = 1.5, step_margin: int = 50) -> dict:
+    """Construct, replay and filter counterparts of every demo in ``demo_path``.
+
+    A replay is abandoned (and filtered out as failed) after
+    ``ceil(step_factor * source length) + step_margin`` control steps, at most
+    :data:`MAX_REPLAY_STEPS`; ``step_factor=None`` gives every replay the full cap.  A replay
+    that is blocked (e.g. the arm against a fixture) otherwise tracks its stalled waypoint
+    until the cap, which dominated the stage's cost.
+    """
     t0 = time.time()
     out, tmp = Path(out_path), Path(str(out_path) + ".partial")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -133,12 +153,13 @@ def build_counterparts(demo_path: str, out_path: str, pairs_path: str, summary_p
         for name in names:
             g = src["data"][name]
             src_actions = g["actions"][()]
+            cap = replay_step_cap(len(src_actions), step_factor, step_margin)
             support.append(("original", float(np.mean(src_actions[:10, 1]))))
             for t in transforms:
                 counts[t.name]["attempted"] += 1
                 try:
                     ok, rec, scene, info = replay_counterpart(g, t, goals, image_size, control_hz, physics_dt,
-                                                              env=shared)
+                                                              max_steps=cap, env=shared)
                 except Exception as e:  # simulator or controller error: count, keep the summary
                     counts[t.name]["raised"] += 1
                     failures.append({"source_demo": name, "transform": t.name, "kind": "raised",

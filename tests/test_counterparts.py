@@ -170,3 +170,21 @@ def test_same_seed_identical_counterparts(built, tmp_path):
             for key in ("actions", "states", "obs/agentview_rgb"):
                 np.testing.assert_array_equal(a["data"][na][key][()], b["data"][nb][key][()])
     assert len(pd.read_csv(again["_pairs.csv"])) == 2
+
+
+def test_replay_step_cap():
+    from ectlab.counterparts import MAX_REPLAY_STEPS, replay_step_cap
+    assert replay_step_cap(100, 1.5, 50) == 200
+    assert replay_step_cap(101, 1.5, 50) == 202            # ceil(151.5) + 50
+    assert replay_step_cap(700, 1.5, 50) == MAX_REPLAY_STEPS
+    assert replay_step_cap(100, None, 50) == MAX_REPLAY_STEPS
+
+
+def test_too_small_step_budget_filters_every_replay(built, tmp_path):
+    """A replay cut off by its step budget does not reach the goal and is filtered out."""
+    demo = built[0]
+    out = {s: tmp_path / f"cut{s}" for s in (".hdf5", "_pairs.csv", "_summary.json")}
+    stats = build_counterparts(str(demo), str(out[".hdf5"]), str(out["_pairs.csv"]), str(out["_summary.json"]),
+                               [Transform("mirror_y", "y")], 32, 20, 0.002, step_factor=0.2, step_margin=0)
+    c = stats["counts"]["mirror_y"]
+    assert c["attempted"] == 2 and c["kept"] == 0 and c["failed"] == 2

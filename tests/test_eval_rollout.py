@@ -92,9 +92,15 @@ def test_terminal_success_and_first_success(episodes):
     cfg = RolloutConfig(horizon=max(len(a) for a in acts.values()) + 10, settle_steps=0, n_exec=6, n_envs=2)
     r_id, r_task = evaluate(ReplayPolicy(acts, 6), episodes[:2], cfg, model_info=MODEL)
     assert r_id["success"] and r_id["source_success"] and r_id["goal_status"] == [True]
-    assert 0 < r_id["first_success_step"] <= r_id["steps"]
+    assert 0 < r_id["first_success_step"] == r_id["steps"] < cfg.horizon   # LIBERO's done: ends at success
     assert r_task["success"] and not r_task["source_success"]          # new task done, source not
+    assert r_task["steps"] == r_task["first_success_step"]
     assert r_id["first_close_object"] == "bowl"
+    # without early termination the episode runs the whole horizon and the final state is scored
+    full = RolloutConfig(horizon=cfg.horizon, settle_steps=0, n_exec=6, n_envs=2, terminate_on_success=False)
+    f_id, f_task = evaluate(ReplayPolicy(acts, 6), episodes[:2], full, model_info=MODEL)
+    assert f_id["steps"] == f_task["steps"] == cfg.horizon
+    assert f_id["first_success_step"] == r_id["first_success_step"] and f_id["success"]
 
 
 def test_missing_or_corrupt_checkpoint_fails_with_path(tmp_path, episodes):

@@ -50,6 +50,7 @@ def oracle_table(rows):
 
 def evaluate_model(*, policy_path: str, episode_files, embeddings: str, out_path: str, model_info: dict,
                    n_envs: int, n_exec: int, settle_steps: int, horizon: dict | int | None,
+                   terminate_on_success: bool = True,
                    torch_threads: int, seed: int) -> dict:
     """Roll out one checkpoint on the stored episodes of one suite; write the parquet records."""
     from ..language import load_embeddings
@@ -58,6 +59,7 @@ def evaluate_model(*, policy_path: str, episode_files, embeddings: str, out_path
     adapter = FlowPolicyAdapter(policy, embeddings=load_embeddings(embeddings), seed=seed)
     eps = [e for p in episode_files for e in load_episodes(p)]
     cfg = RolloutConfig(horizon=horizon, n_exec=n_exec, settle_steps=settle_steps, n_envs=n_envs,
+                        terminate_on_success=bool(terminate_on_success),
                         torch_threads=torch_threads)
     records = evaluate(adapter, eps, cfg, model_info=model_info)
     write_records(records, out_path)

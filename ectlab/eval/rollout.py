@@ -21,12 +21,18 @@ Episode schedule (exactly, for every episode):
    on the current observation, the first ``n_exec`` actions of its chunk are executed
    open-loop (fewer if the chunk is shorter or the horizon ends), then it is called again.
 
-There is **no early termination**: every episode runs all ``settle_steps + horizon`` steps
-and ``success`` is the conjunction of the episode's goal predicates on the *terminal*
-state (paper App. A: not a transient first reach). ``first_success_step`` (the first
-executed step after which all goals held, counting settle steps; None if never) is kept
-for information only; ``source_success`` scores the *source* task's predicates on the same
-terminal state (source completion under a perturbation).
+Termination (LIBERO's rule, which LIBERO-PRO and the paper inherit): the episode ends
+at the first executed step after which all of its goal predicates hold
+(``terminate_on_success``, the default; LIBERO's env returns ``done`` then), or when the
+``horizon`` policy steps are used up.  ``success`` is the conjunction of the goal
+predicates on the *terminal* state (paper App. A: the predicate at episode termination).
+Our predicates are not transient: ``on`` / ``in`` require the object at rest and released
+by the gripper (:mod:`ectlab.tasks.predicates`), so a grasp passing over the goal or a
+contact never ends an episode.  With ``terminate_on_success=False`` every episode runs all
+``settle_steps + horizon`` steps and the state after the last one is scored.
+``first_success_step`` is the first executed step after which all goals held (counting
+settle steps; None if never); ``source_success`` scores the *source* task's predicates on
+the same terminal state (source completion under a perturbation).
 
 Lockstep. Envs advance one chunk at a time: every active env needs a new chunk at the
 same moment, so one batched ``act`` call serves them all. ``workers > 0`` additionally
@@ -86,6 +92,7 @@ class RolloutConfig:
     check_every: int = 1         # steps between checks for first_success_step
     torch_threads: int | None = None  # torch intra-op threads during evaluate (None: leave as set);
     #                                  1 is far faster for small policies on a busy machine
+    terminate_on_success: bool = True  # end an episode at the first step its goals all hold (LIBERO's done)
 
     def horizon_for(self, suite: str) -> int:
         h = self.horizon
@@ -217,6 +224,8 @@ class EpisodeRunner:
 
     @property
     def done(self) -> bool:
+        if self.cfg.terminate_on_success and self.first_success is not None:
+            return True
         return self.policy_steps >= self.horizon
 
     def run(self, actions: np.ndarray, n_exec: int) -> dict | None:

@@ -104,6 +104,7 @@ rule evaluate:
         n_envs=EVAL["n_envs"],
         n_exec=EVAL["n_exec"],
         settle_steps=EVAL["settle_steps"],
+        terminate_on_success=EVAL["terminate_on_success"],
         horizon=EVAL["horizon"],
         torch_threads=EVAL["torch_threads"],
         seed=config["seed"],

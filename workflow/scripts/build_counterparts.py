@@ -25,5 +25,7 @@ stats = build_counterparts(
     control_hz=p.control_hz,
     physics_dt=p.physics_dt,
     max_sources=p.max_sources,
+    step_factor=p.replay_step_factor,
+    step_margin=p.replay_step_margin,
 )
 print(stats)

@@ -17,5 +17,5 @@ p = snakemake.params
 print(evaluate_model(policy_path=snakemake.input.policy, episode_files=list(snakemake.input.episodes),
                      embeddings=snakemake.input.embeddings, out_path=snakemake.output[0],
                      model_info=dict(p.model_info), n_envs=p.n_envs, n_exec=p.n_exec,
-                     settle_steps=p.settle_steps, horizon=p.horizon, torch_threads=p.torch_threads,
+                     settle_steps=p.settle_steps, terminate_on_success=p.terminate_on_success, horizon=p.horizon, torch_threads=p.torch_threads,
                      seed=p.seed))
