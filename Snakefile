@@ -22,6 +22,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 configfile: "config/config.yaml"
 
 
+report: "workflow/report/workflow.rst"
+
+
 # Validate (and fill defaults) before any rule is defined, so a malformed
 # config aborts the run -- exit status 1, message on stderr, no traceback --
 # naming the offending key.
@@ -36,6 +39,7 @@ include: "workflow/rules/demos.smk"
 include: "workflow/rules/counterparts.smk"
 include: "workflow/rules/train.smk"
 include: "workflow/rules/eval.smk"
+include: "workflow/rules/report.smk"
 
 
 rule all:
@@ -55,4 +59,6 @@ rule all:
         all_eval_paths(),
         "results/tables/behaviour_labels.csv",
         "results/tables/behaviour_labels.md",
+        paper_table_paths(),
+        paper_figure_paths(),
     default_target: True

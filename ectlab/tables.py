@@ -1,4 +1,4 @@
-"""Small, dependency-free table writers (no ``tabulate``)."""
+"""Small, dependency-free table writers (no ``tabulate``): Markdown and LaTeX (booktabs)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numbers
 
 import pandas as pd
 
-__all__ = ["to_markdown"]
+__all__ = ["to_markdown", "to_latex", "latex_escape"]
 
 
 def _cell(value, floatfmt: str) -> str:
@@ -45,3 +45,46 @@ def to_markdown(df: pd.DataFrame, floatfmt: str = ".3f", index: bool = False) ->
         ("-" * (w - 1) + ":") if num else ("-" * w) for w, num in zip(widths, numeric)
     ) + " |"
     return "\n".join([line(headers), rule] + [line(r) for r in rows]) + "\n"
+
+
+_LATEX_SPECIAL = {
+    "\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
+    "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
+}
+
+
+def latex_escape(text: str) -> str:
+    """Escape LaTeX's special characters in plain text (``&``, ``%``, ``_``, ...)."""
+    return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in str(text))
+
+
+def to_latex(df: pd.DataFrame, floatfmt: str = ".3f", caption: str | None = None,
+             label: str | None = None, index: bool = False) -> str:
+    """Render ``df`` as a booktabs LaTeX ``tabular`` (``\\toprule`` / ``\\midrule`` /
+    ``\\bottomrule``).
+
+    Numeric columns are right-aligned (``r``), others left-aligned (``l``).  Cells are
+    formatted as in :func:`to_markdown` (floats with ``floatfmt``, integers verbatim,
+    missing values empty) and then LaTeX-escaped, headers too.  With a ``caption`` or
+    ``label`` the tabular is wrapped in a ``table`` environment.  The output is fully
+    determined by the frame (no dates, no paths) and ends in a newline.
+    """
+    if index:
+        df = df.reset_index()
+    numeric = [pd.api.types.is_numeric_dtype(df[c]) and not pd.api.types.is_bool_dtype(df[c])
+               for c in df.columns]
+    spec = "".join("r" if num else "l" for num in numeric) or "l"
+    headers = [latex_escape(c) for c in df.columns]
+    rows = [[latex_escape(_cell(v, floatfmt).replace(r"\|", "|")) for v in row]
+            for row in df.itertuples(index=False, name=None)]
+    body = [rf"\begin{{tabular}}{{{spec}}}", r"\toprule", " & ".join(headers) + r" \\", r"\midrule"]
+    body += [" & ".join(r) + r" \\" for r in rows]
+    body += [r"\bottomrule", r"\end{tabular}"]
+    if caption is None and label is None:
+        return "\n".join(body) + "\n"
+    out = [r"\begin{table}[htbp]", r"\centering"]
+    if caption is not None:
+        out.append(rf"\caption{{{latex_escape(caption)}}}")
+    if label is not None:
+        out.append(rf"\label{{{label}}}")
+    return "\n".join(out + body + [r"\end{table}"]) + "\n"

@@ -1,0 +1,17 @@
+"""Snakemake script for the `paper_figure_*` rules: one paper figure (PNG + PDF)."""
+
+import sys
+
+snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
+sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+
+from ectlab.paper_figures import make_figure  # noqa: E402
+
+inp = snakemake.input
+make_figure(snakemake.params.figure, outputs=[snakemake.output.png, snakemake.output.pdf],
+            records=list(inp.records), labels=list(inp.labels), demos=list(inp.demos),
+            subsets=inp.subsets[0] if len(inp.subsets) else None, **snakemake.params.options)

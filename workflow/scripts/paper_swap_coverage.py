@@ -1,0 +1,15 @@
+"""Snakemake script for rule `paper_table_swap_coverage`."""
+
+import sys
+
+snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
+sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+
+from ectlab.paper_tables import make_swap_coverage  # noqa: E402
+
+inp, out, p = snakemake.input, snakemake.output, snakemake.params
+df = make_swap_coverage(outputs={"csv": out.csv, "md": out.md, "tex": out.tex}, episode_files=list(inp.episodes),
+                        demo_files=list(inp.demos), counterpart_files=list(inp.counterparts),
+                        subsets=inp.subsets, pair_index=inp.pair_index, scale=p.scale, id_quantile=p.id_quantile,
+                        distances_csv=out.distances)
+print(df.to_string(index=False))
