@@ -1,14 +1,15 @@
-# ectlab default configuration -- the full task set at default scale.
+# ectlab default configuration -- sized so that `snakemake -j2 all` runs the whole study
+# (13 policies, six cells, every table and figure) on 2 CPU cores in under an hour:
+# the Spatial and Goal suites (the paper's two core suites), two tasks each, 20 demos per
+# task.  config/paper.yaml holds the paper's scale (four suites x ten tasks, 50 demos).
 # Schema (types, ranges, defaults): ectlab/schemas/config.schema.json
 # Check a file with:  python -m ectlab.config check config/config.yaml
 
 seed: 0                  # master seed; every random draw in the pipeline derives from it
 suites:                  # task suites to run (any of: spatial, object, goal, long)
   - spatial
-  - object
   - goal
-  - long
-tasks_per_suite: 10      # use the first N tasks of each suite (1..10)
+tasks_per_suite: 2       # use the first N tasks of each suite (1..10)
 
 sim:
   image_size: 64         # square camera resolution in pixels (16..256)
@@ -16,7 +17,7 @@ sim:
   physics_dt: 0.002      # MuJoCo physics time step in seconds (write decimals, not 2e-3)
 
 demos:
-  n_per_task: 50         # successful expert demonstrations kept per task (>=1)
+  n_per_task: 20         # successful expert demonstrations kept per task (>=1)
   max_attempts_factor: 3 # attempts cap per task = max_attempts_factor * n_per_task
   layout_noise: 0.02     # m, half-width of the uniform object placement noise (0..0.1)
   waypoint_noise: 0.005  # m, noise added to the scripted expert's waypoints (0..0.05)
@@ -58,16 +59,16 @@ training:                # the flow-matching policies (paper Sec. 5.1, App. A, G
     - {arch: prefix, method: standard, scale: 25, seeds: [0]}
     - {arch: cross, method: standard, scale: 100, seeds: [0]}           # GR00T-like family
     - {arch: cross, method: ect_data, scale: 100, seeds: [0]}
-  steps: 3000            # optimiser updates per model
-  batch_size: 64         # examples per update (ect_loss: 32 matched pairs)
-  lr: 0.0003             # peak learning rate (AdamW, linear warm-up, cosine decay)
-  warmup_steps: 200      # warm-up updates
+  steps: 5000            # optimiser updates per model
+  batch_size: 32         # examples per update (ect_loss: 16 matched pairs)
+  lr: 0.001              # peak learning rate (AdamW, linear warm-up, cosine decay)
+  warmup_steps: 300      # warm-up updates
   ema_decay: 0.99        # EMA of the weights, used for evaluation (0 disables)
   horizon: 16            # action-chunk length H
-  checkpoint_every: 500  # resume point interval
+  checkpoint_every: 1000 # resume point interval
   device: auto           # auto = CUDA when available
-  threads: 2             # torch threads per job (= Snakemake threads)
-  mem_mb: 9000           # memory per job
+  threads: 1             # torch threads per job (= Snakemake threads; 2 jobs x 1 thread beat 1 x 2 on 2 cores)
+  mem_mb: 4000           # memory per job
   runtime: 120           # minutes per job (cluster)
   gpus: 0                # GPUs per job (cluster)
 

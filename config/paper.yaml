@@ -41,6 +41,8 @@ training:
     - {arch: cross, method: ect_loss, scale: 100, seeds: [0, 1, 42]}
   steps: 30000
   batch_size: 64
+  lr: 0.0003
+  threads: 2
   warmup_steps: 1000
   checkpoint_every: 1000
   device: auto

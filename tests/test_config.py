@@ -25,12 +25,15 @@ def default_cfg() -> dict:
 @pytest.mark.parametrize("name", CONFIGS)
 def test_shipped_configs_validate(name):
     cfg = load_config(REPO / "config" / name)
-    assert set(cfg["suites"]) == {"spatial", "object", "goal", "long"}
+    assert set(cfg["suites"]) <= {"spatial", "object", "goal", "long"}
+    if name != "config.yaml":           # the default runs two suites (sized for 2 CPU cores)
+        assert set(cfg["suites"]) == {"spatial", "object", "goal", "long"}
 
 
 def test_default_values(default_cfg):
-    assert default_cfg["tasks_per_suite"] == 10
-    assert default_cfg["demos"]["n_per_task"] == 50
+    assert default_cfg["suites"] == ["spatial", "goal"]
+    assert default_cfg["tasks_per_suite"] == 2
+    assert default_cfg["demos"]["n_per_task"] == 20
     assert default_cfg["sim"]["image_size"] == 64
 
 
@@ -57,10 +60,10 @@ def test_defaults_filled():
     assert cfg["demos"]["waypoint_noise"] == 0.005
     assert cfg["sim"] == {"image_size": 64, "control_hz": 20, "physics_dt": 0.002}
     assert cfg["resources"] == {"demo_threads": 1, "counterpart_threads": 1}
-    assert cfg["training"]["steps"] == 3000 and cfg["counterparts"]["center"] == [0.0, 0.0]
+    assert cfg["training"]["steps"] == 5000 and cfg["counterparts"]["center"] == [0.0, 0.0]
     assert cfg["seed"] == 0
-    assert cfg["suites"] == ["spatial", "object", "goal", "long"]
-    assert cfg["tasks_per_suite"] == 10
+    assert cfg["suites"] == ["spatial", "goal"]
+    assert cfg["tasks_per_suite"] == 2
 
 
 def test_validate_does_not_mutate_input():
@@ -72,8 +75,8 @@ def test_validate_does_not_mutate_input():
 
 def test_defaults_are_not_shared_between_calls():
     a = validate_config({})
-    a["suites"].append("spatial")
-    assert validate_config({})["suites"] == ["spatial", "object", "goal", "long"]
+    a["suites"].append("long")
+    assert validate_config({})["suites"] == ["spatial", "goal"]
 
 
 def test_every_object_forbids_unknown_keys():

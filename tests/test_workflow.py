@@ -66,22 +66,22 @@ def job_counts(output: str) -> dict[str, int]:
 
 
 @pytest.mark.parametrize(
-    "args, tasks_per_suite",
+    "args, n_suites, tasks_per_suite",
     [
-        ((), 10),  # default config/config.yaml
-        (("--configfile", "config/smoke.yaml"), 1),
-        (("--configfile", "config/paper.yaml"), 10),
+        ((), 2, 2),  # default config/config.yaml: spatial + goal
+        (("--configfile", "config/smoke.yaml"), 4, 1),
+        (("--configfile", "config/paper.yaml"), 4, 10),
     ],
     ids=["default", "smoke", "paper"],
 )
-def test_dry_run(args, tasks_per_suite):
+def test_dry_run(args, n_suites, tasks_per_suite):
     res = snakemake("-n", "all", *args)
     out = res.stdout + res.stderr
     assert res.returncode == 0, out
     for rule in RULES:
         assert re.search(rf"^rule {rule}:", out, re.M), f"rule {rule!r} not planned:\n{out}"
     counts = job_counts(out)
-    assert counts["demos"] == counts["counterparts"] == N_SUITES * tasks_per_suite
+    assert counts["demos"] == counts["counterparts"] == n_suites * tasks_per_suite
     assert counts["demo_stats"] == counts["scenes_figure"] == counts["all"] == 1
 
 
