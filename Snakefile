@@ -57,6 +57,7 @@ rule all:
         "results/tables/oracle_check.csv",
         "results/tables/oracle_check.md",
         all_eval_paths(),
+        video_dirs(),
         "results/tables/behaviour_labels.csv",
         "results/tables/behaviour_labels.md",
         paper_table_paths(),

@@ -68,6 +68,26 @@ def evaluate_model(*, policy_path: str, episode_files, embeddings: str, out_path
             "out": str(Path(out_path))}
 
 
+def model_filmstrips(*, policy_path: str, episode_files, embeddings: str, out_dir: str,
+                     episode_ids=(0,), n_frames: int = 8, n_exec: int = 8, settle_steps: int = 10,
+                     horizon: dict | int | None = None, terminate_on_success: bool = True,
+                     torch_threads: int = 1, seed: int = 0) -> list[str]:
+    """Filmstrips (agent-view frames of one rollout, left to right) of one model on the
+    stored episodes with the given ids, every task and cell: ``out_dir/<suite>_<task>_<cell>_ep<k>.png``.
+    Same rollout settings and noise as :func:`evaluate_model`, so a strip shows the rollout
+    that the records score."""
+    from ..language import load_embeddings
+    from ..training.train import load_policy
+    from .rollout import save_filmstrips
+    policy = load_policy_checked(policy_path, lambda p: load_policy(p, use_ema=True))
+    adapter = FlowPolicyAdapter(policy, embeddings=load_embeddings(embeddings), seed=seed)
+    eps = [e for p in episode_files for e in load_episodes(p)]
+    cfg = RolloutConfig(horizon=horizon, n_exec=n_exec, settle_steps=settle_steps, n_envs=8,
+                        terminate_on_success=bool(terminate_on_success), torch_threads=torch_threads)
+    paths = save_filmstrips(adapter, eps, out_dir, episode_ids=tuple(episode_ids), n_frames=n_frames, cfg=cfg)
+    return [str(p) for p in paths]
+
+
 def label_model_suite(*, records_path: str, demo_files, out_path: str, max_per_task: int | None = 20,
                       metric: str = "euclid") -> dict:
     """Automatic behaviour labels (ectlab.eval.labels) of one model's records on one suite,

@@ -166,3 +166,45 @@ rule label_table:
         "results/logs/label_table.log",
     script:
         "../scripts/label_table.py"
+
+
+def video_dirs():
+    """Filmstrip folders: the first seed of every method at 100% data, per architecture and suite."""
+    seen, out = set(), []
+    for arch, method, scale, seed in training_jobs():
+        if scale == 100 and (arch, method) not in seen:
+            seen.add((arch, method))
+            out += [f"results/videos/{arch}/{method}/s{scale}/seed{seed}/{s}" for s in SUITES]
+    return out
+
+
+rule filmstrips:
+    """Rollout filmstrips of one model: fixed episode ids, every task and cell of one suite."""
+    input:
+        policy="results/models/{arch}/{method}/s{scale}/seed{seed}/policy.pt",
+        episodes=lambda wc: [episode_path(wc.suite, c) for c in EVAL["cells"]],
+        embeddings="results/language/embeddings.npz",
+    output:
+        directory("results/videos/{arch}/{method}/s{scale}/seed{seed}/{suite}"),
+    log:
+        "results/logs/filmstrips/{arch}_{method}_s{scale}_seed{seed}_{suite}.log",
+    wildcard_constraints:
+        arch="prefix|cross",
+        method="standard|ect_data|ect_loss",
+        scale=r"\d+",
+        seed=r"\d+",
+    threads: 1
+    resources:
+        mem_mb=EVAL["mem_mb"],
+        runtime=30,
+    params:
+        episode_ids=[0],
+        n_frames=8,
+        n_exec=EVAL["n_exec"],
+        settle_steps=EVAL["settle_steps"],
+        horizon=EVAL["horizon"],
+        terminate_on_success=EVAL["terminate_on_success"],
+        torch_threads=EVAL["torch_threads"],
+        seed=config["seed"],
+    script:
+        "../scripts/model_filmstrips.py"
