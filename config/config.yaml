@@ -17,10 +17,11 @@ sim:
   physics_dt: 0.002      # MuJoCo physics time step in seconds (write decimals, not 2e-3)
 
 demos:
-  n_per_task: 20         # successful expert demonstrations kept per task (>=1)
+  n_per_task: 24         # successful expert demonstrations kept per task (>=1): 20 trained on + 4 held out
   max_attempts_factor: 3 # attempts cap per task = max_attempts_factor * n_per_task
   layout_noise: 0.02     # m, half-width of the uniform object placement noise (0..0.1)
   waypoint_noise: 0.005  # m, noise added to the scripted expert's waypoints (0..0.05)
+  action_noise: 0.0      # DART: std (action units) of noise on the executed translation; the label stays the expert's (0 = off)
 
 resources:
   demo_threads: 1        # threads per demo-generation job
@@ -51,6 +52,7 @@ counterparts:            # ECT data: mirrored / shifted counterparts, replayed a
 
 training:                # the flow-matching policies (paper Sec. 5.1, App. A, G.1, G.3)
   demos_per_task: 20     # originals per task in the 100% pool (seeded nested subset; null: all)
+  heldout_per_task: 4    # demos per task set aside first as the validation split, never trained on
   grid:                  # one job per (arch, method, scale, seed); matched steps and batch size
     - {arch: prefix, method: standard, scale: 100, seeds: [0, 1, 42]}
     - {arch: prefix, method: ect_data, scale: 100, seeds: [0, 1, 42]}
@@ -64,6 +66,10 @@ training:                # the flow-matching policies (paper Sec. 5.1, App. A, G
   lr: 0.001              # peak learning rate (AdamW, linear warm-up, cosine decay)
   warmup_steps: 300      # warm-up updates
   ema_decay: 0.99        # EMA of the weights, used for evaluation (0 disables)
+  validate_every: 1000   # validate the EMA weights on the held-out split every N updates (and at the end)
+  recipe:                # the training recipe every grid job shares (docs/recipe_study.md)
+    policy: {}           # PolicyConfig overrides, e.g. proprio_features, vision_coords
+    train: {}            # TrainConfig overrides, e.g. wrist_dropout, color_jitter
   horizon: 16            # action-chunk length H
   checkpoint_every: 1000 # resume point interval
   device: auto           # auto = CUDA when available
@@ -74,7 +80,7 @@ training:                # the flow-matching policies (paper Sec. 5.1, App. A, G
 
 eval:                    # perturbation-cell evaluation (LIBERO-PRO protocol, paper App. B)
   cells: [id, sem, obj, swap, task, env]   # sem/obj/env nuisance; swap/task counterfactual
-  episodes_per_task: 5   # stored episodes per task and cell (paper: 50)
+  episodes_per_task: 10  # stored episodes per task and cell (paper: 50)
   n_envs: 8              # envs stepped in lockstep, one batched policy call per replan
   n_exec: 8              # actions of a chunk executed open-loop before replanning
   settle_steps: 10       # zero actions (gripper open) before the policy acts

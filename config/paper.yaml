@@ -16,7 +16,7 @@ sim:
   physics_dt: 0.002      # MuJoCo physics time step in seconds
 
 demos:
-  n_per_task: 50         # successful expert demonstrations kept per task (paper scale)
+  n_per_task: 54         # successful expert demonstrations kept per task (paper scale: 50 trained on + 4 held out)
   max_attempts_factor: 3 # attempts cap per task = max_attempts_factor * n_per_task
   layout_noise: 0.02     # m, half-width of the uniform object placement noise
   waypoint_noise: 0.005  # m, noise added to the scripted expert's waypoints
@@ -29,7 +29,7 @@ counterparts:
   max_sources_per_task: null   # every demo
 
 training:
-  demos_per_task: null         # all 50 per task
+  demos_per_task: 50           # 50 per task, as LIBERO (4 more are held out for validation)
   grid:
     - {arch: prefix, method: standard, scale: 100, seeds: [0, 1, 42]}
     - {arch: prefix, method: ect_data, scale: 100, seeds: [0, 1, 42]}

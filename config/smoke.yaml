@@ -17,7 +17,7 @@ sim:
   physics_dt: 0.002      # MuJoCo physics time step in seconds
 
 demos:
-  n_per_task: 2          # successful expert demonstrations kept per task
+  n_per_task: 3          # successful expert demonstrations kept per task (2 trained on + 1 held out)
   max_attempts_factor: 3 # attempts cap per task = max_attempts_factor * n_per_task
   layout_noise: 0.02     # m, half-width of the uniform object placement noise
   waypoint_noise: 0.005  # m, noise added to the scripted expert's waypoints
@@ -31,6 +31,7 @@ counterparts:
 
 training:
   demos_per_task: 2
+  heldout_per_task: 1
   grid:
     - {arch: prefix, method: standard, scale: 100, seeds: [0]}
     - {arch: prefix, method: ect_data, scale: 100, seeds: [0]}

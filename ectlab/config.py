@@ -95,6 +95,12 @@ def _semantic_checks(cfg: dict) -> list[str]:
             f"config key 'sim.physics_dt': {sim['physics_dt']} does not divide the "
             f"control period 1/{sim['control_hz']} s into a whole number of physics steps"
         )
+    tr = cfg["training"]
+    if cfg["demos"]["n_per_task"] <= int(tr["heldout_per_task"]):
+        problems.append(
+            f"config key 'demos.n_per_task': {cfg['demos']['n_per_task']} demos leave none to train on "
+            f"after training.heldout_per_task={tr['heldout_per_task']} are held out"
+        )
     return problems
 
 

@@ -101,12 +101,14 @@ def write_demo(grp: h5py.Group, rec: EpisodeRecorder, waypoints: np.ndarray, att
 
 def generate_demos(out_path: str, suite: str, task: str, n_demos: int, max_attempts: int,
                    seed: int, layout_noise: float, waypoint_noise: float, image_size: int,
-                   control_hz: float, physics_dt: float) -> dict:
+                   control_hz: float, physics_dt: float, action_noise: float = 0.0) -> dict:
     """Run the expert until ``n_demos`` successes (or ``max_attempts``) and write the file.
 
     Attempt ``a`` draws everything (layout, waypoint noise) from
     ``np.random.default_rng([seed, a])``, so the same arguments give identical files.
     The file is written to a temporary name and renamed when complete.
+    ``action_noise > 0`` collects DART demos (:func:`ectlab.expert.dart_perturb`): the
+    executed action is perturbed, the stored action is the expert's correction.
     """
     spec = get_task(suite, task).with_noise(layout_noise)
     t0 = time.time()
@@ -128,7 +130,8 @@ def generate_demos(out_path: str, suite: str, task: str, n_demos: int, max_attem
                 env.set_scene(scene)
             env.reset()
             rec = EpisodeRecorder(env)
-            result = run_expert(env, spec.goals, rng, waypoint_noise, max_steps=MAX_STEPS, on_step=rec)
+            result = run_expert(env, spec.goals, rng, waypoint_noise, max_steps=MAX_STEPS, on_step=rec,
+                                action_noise=action_noise)
             attempts += 1
             if not result["success"]:
                 failures.append({"attempt": attempts - 1, "goal_status": result["goal_status"],
@@ -136,7 +139,7 @@ def generate_demos(out_path: str, suite: str, task: str, n_demos: int, max_attem
                 continue
             write_demo(data.create_group(f"demo_{successes}"), rec, result["waypoints"], {
                 "instruction": spec.instruction, "suite": suite, "task": task,
-                "seed": int(seed), "attempt": attempts - 1,
+                "seed": int(seed), "attempt": attempts - 1, "action_noise": float(action_noise),
                 "scene": scene.to_json(), "layout": json.dumps(scene_to_dict(scene), sort_keys=True),
                 "goals": json.dumps([list(g) for g in spec.goals]),
             })

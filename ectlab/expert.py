@@ -307,13 +307,29 @@ def stage_segments(goal: tuple, goals=()) -> list:
 SETTLE_STEPS = 10         # control steps with the gripper open after the last waypoint
 
 
+def dart_perturb(a: np.ndarray, rng: np.random.Generator, sigma: float) -> np.ndarray:
+    """DART (Laskey et al. 2017): the action actually executed while collecting a demo.
+
+    Gaussian noise of std ``sigma`` (action units; 1 unit = POS_SCALE m) is added to the
+    translation components only, then clipped to [-1, 1]; rotation and gripper are kept.
+    The stored label stays the expert's clean, corrective action, so the demos visit
+    states off the nominal path together with the expert's way back.  ``sigma <= 0``
+    returns ``a`` and draws nothing."""
+    if sigma <= 0:
+        return a
+    out = np.array(a, dtype=float, copy=True)
+    out[:3] = np.clip(out[:3] + rng.normal(0.0, sigma, 3), -1.0, 1.0)
+    return out
+
+
 def run_expert(env: ManipulationEnv, goals, rng: np.random.Generator, noise: float,
-               max_steps: int = 900, on_step=None) -> dict:
+               max_steps: int = 900, on_step=None, action_noise: float = 0.0) -> dict:
     """Execute the expert for ``goals`` on a reset env.
 
     ``on_step(obs, action)`` is called before every step with the observation the
-    action was chosen from. Returns a dict with the executed waypoints (K, 12), the
-    number of steps, and the terminal goal status.
+    action was chosen from (the expert's clean action). ``action_noise > 0`` executes
+    :func:`dart_perturb` of it instead (DART). Returns a dict with the executed
+    waypoints (K, 12), the number of steps, and the terminal goal status.
     """
     from .tasks.predicates import goal_status
     obs = env.observe()
@@ -329,7 +345,7 @@ def run_expert(env: ManipulationEnv, goals, rng: np.random.Generator, noise: flo
                 a = follower.action(env)
                 if on_step is not None:
                     on_step(obs, a)
-                obs = env.step(a)
+                obs = env.step(dart_perturb(a, rng, action_noise))
                 follower.advance(env)
                 steps += 1
         done.append(goal)

@@ -33,17 +33,19 @@ def test_shipped_configs_validate(name):
 def test_default_values(default_cfg):
     assert default_cfg["suites"] == ["spatial", "goal"]
     assert default_cfg["tasks_per_suite"] == 2
-    assert default_cfg["demos"]["n_per_task"] == 20
+    assert default_cfg["demos"]["n_per_task"] == 24
+    assert default_cfg["training"]["heldout_per_task"] == 4
     assert default_cfg["sim"]["image_size"] == 64
 
 
 def test_smoke_and_paper_values():
     smoke = load_config(REPO / "config" / "smoke.yaml")
     assert smoke["tasks_per_suite"] == 1
-    assert smoke["demos"]["n_per_task"] == 2
+    assert smoke["demos"]["n_per_task"] == 3
     assert smoke["sim"]["image_size"] == 32
     paper = load_config(REPO / "config" / "paper.yaml")
-    assert paper["demos"]["n_per_task"] == 50
+    assert paper["demos"]["n_per_task"] == 54
+    assert paper["training"]["demos_per_task"] == 50
     assert paper["sim"]["image_size"] == 128
 
 
@@ -205,3 +207,20 @@ def test_cli_check_bad(tmp_path):
     res = _cli("check", str(bad))
     assert res.returncode == 1
     assert "config key 'demos.n_per_task'" in res.stderr
+
+
+def test_too_few_demos_for_the_heldout_split_is_rejected():
+    with pytest.raises(ConfigError, match="demos.n_per_task.*heldout_per_task"):
+        validate_config({"demos": {"n_per_task": 4}, "training": {"heldout_per_task": 4}})
+    cfg = validate_config({"demos": {"n_per_task": 5}, "training": {"demos_per_task": None, "heldout_per_task": 4}})
+    assert cfg["training"]["heldout_per_task"] == 4
+
+
+def test_recipe_keys_are_validated():
+    with pytest.raises(ConfigError, match="recipe"):
+        validate_config({"training": {"recipe": {"policy": {"proprio_features": ["velocity"]}}}})
+    with pytest.raises(ConfigError, match="recipe"):
+        validate_config({"training": {"recipe": {"train": {"mode": "ect_loss"}}}})
+    cfg = validate_config({"training": {"recipe": {"policy": {"proprio_features": ["gripper_qpos"]},
+                                                   "train": {"wrist_dropout": 0.5}}}})
+    assert cfg["training"]["recipe"]["train"]["wrist_dropout"] == 0.5

@@ -26,7 +26,7 @@ from torch import nn
 
 from . import flow
 from .config import PolicyConfig
-from .layers import ObservationTokenizer, camera_images
+from .layers import ObservationTokenizer, camera_images, proprio_features
 from .normalization import NormStats, Normalizer
 
 
@@ -51,9 +51,11 @@ class FlowMatchingPolicy(nn.Module):
         return sum(p.numel() for p in self.parameters())
 
     def observation_tokens(self, batch: dict) -> torch.Tensor:
-        """Observation -> tokens (B, P, D); normalises proprio with the stored statistics."""
-        proprio = self.normalizer.normalize_proprio(batch["proprio"].float())
-        return self.tokenizer(camera_images(batch), batch["lang_emb"].float(), proprio)
+        """Observation -> tokens (B, P, D); proprio is z-scored with the stored statistics and
+        reduced to ``cfg.proprio_features``."""
+        raw = batch["proprio"].float()
+        feats = proprio_features(raw, self.normalizer.normalize_proprio(raw), self.cfg.proprio_features)
+        return self.tokenizer(camera_images(batch), batch["lang_emb"].float(), feats)
 
     # ------------------------------------------------------------------ interface
     def encode(self, batch: dict) -> Any:

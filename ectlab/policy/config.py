@@ -10,6 +10,11 @@ ARCHS = ("prefix", "cross")
 PROPRIO_KEYS = ("ee_pos", "ee_quat", "gripper_qpos", "joint_pos")
 PROPRIO_DIMS = (3, 4, 1, 6)
 CAMERA_KEYS = ("agentview_rgb", "eye_in_hand_rgb")
+# Proprio features the policy may read (``PolicyConfig.proprio_features``), each computed
+# from the raw 14-d proprio: the four raw groups (z-scored) and ``ee_rot6d``, the first two
+# columns of the TCP rotation matrix (Zhou et al. 2019; continuous, unlike the quaternion,
+# whose sign flips for a top-down grasp where w is near 0).  Raw values are not normalised.
+PROPRIO_FEATURES = {"ee_pos": 3, "ee_quat": 4, "gripper_qpos": 1, "joint_pos": 6, "ee_rot6d": 6}
 
 
 @dataclass(frozen=True)
@@ -35,6 +40,8 @@ class PolicyConfig:
     time_beta_alpha: float = 1.5    # training time t = s * (1 - u), u ~ Beta(alpha, 1) (openpi / GR00T)
     time_s: float = 0.999           # s: upper end of the training time range [0, s]
     mask_padded: bool = False       # if True, chunk steps past the end of a demo are excluded from the loss
+    proprio_features: tuple[str, ...] = PROPRIO_KEYS  # what the proprio token reads (PROPRIO_FEATURES keys); () = no proprio token input
+    vision_coords: bool = False     # CoordConv: append normalised (x, y) pixel-coordinate channels to every camera image
 
     def __post_init__(self) -> None:
         if self.arch not in ARCHS:
@@ -50,6 +57,16 @@ class PolicyConfig:
         if any(c % self.vision_groups for c in self.vision_channels):
             raise ValueError("every policy.vision_channels entry must be divisible by vision_groups")
         object.__setattr__(self, "vision_channels", tuple(int(c) for c in self.vision_channels))
+        object.__setattr__(self, "proprio_features", tuple(str(k) for k in self.proprio_features))
+        bad = [k for k in self.proprio_features if k not in PROPRIO_FEATURES]
+        if bad or len(set(self.proprio_features)) != len(self.proprio_features):
+            raise ValueError(f"policy.proprio_features must be distinct keys of {sorted(PROPRIO_FEATURES)}, "
+                             f"got {list(self.proprio_features)}")
+
+    @property
+    def proprio_feature_dim(self) -> int:
+        """Width of the proprio token's input (sum of the selected features' sizes)."""
+        return sum(PROPRIO_FEATURES[k] for k in self.proprio_features)
 
     @property
     def vision_feature_size(self) -> int:
@@ -67,6 +84,7 @@ class PolicyConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["vision_channels"] = list(self.vision_channels)
+        d["proprio_features"] = list(self.proprio_features)
         return d
 
     @classmethod
@@ -78,4 +96,6 @@ class PolicyConfig:
         d = dict(d)
         if "vision_channels" in d:
             d["vision_channels"] = tuple(d["vision_channels"])
+        if "proprio_features" in d:
+            d["proprio_features"] = tuple(d["proprio_features"])
         return cls(**d)

@@ -11,7 +11,39 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .config import CAMERA_KEYS, PolicyConfig
+from .config import CAMERA_KEYS, PROPRIO_DIMS, PROPRIO_KEYS, PolicyConfig
+
+
+def quat_to_rot6d(q: torch.Tensor) -> torch.Tensor:
+    """Unit quaternions (..., 4) wxyz -> the first two columns of their rotation matrix,
+    (..., 6) as (R00, R10, R20, R01, R11, R21).  q and -q give the same value."""
+    q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+    w, x, y, z = q.unbind(-1)
+    c0 = torch.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], -1)
+    c1 = torch.stack([2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)], -1)
+    return torch.cat([c0, c1], -1)
+
+
+def proprio_features(raw: torch.Tensor, normalized: torch.Tensor, keys: tuple[str, ...]) -> torch.Tensor:
+    """The proprio token's input: raw (B, 14) and z-scored (B, 14) proprio -> (B, F).
+
+    Raw groups (``PROPRIO_KEYS``) are taken z-scored; ``ee_rot6d`` is computed from the raw
+    quaternion.  An empty ``keys`` gives (B, 1) zeros (the token is then a learned constant)."""
+    if not keys:
+        return raw.new_zeros(raw.shape[0], 1)
+    offs, o = {}, 0
+    for k, d in zip(PROPRIO_KEYS, PROPRIO_DIMS):
+        offs[k] = (o, o + d)
+        o += d
+    parts = []
+    for k in keys:
+        if k == "ee_rot6d":
+            a, b = offs["ee_quat"]
+            parts.append(quat_to_rot6d(raw[:, a:b]))
+        else:
+            a, b = offs[k]
+            parts.append(normalized[:, a:b])
+    return torch.cat(parts, -1)
 
 
 def sinusoidal_embedding(t: torch.Tensor, dim: int, min_period: float = 4e-3, max_period: float = 4.0) -> torch.Tensor:
@@ -60,7 +92,8 @@ class VisionEncoder(nn.Module):
     def __init__(self, cfg: PolicyConfig) -> None:
         super().__init__()
         layers: list[nn.Module] = []
-        c_in = 3
+        self.coords = bool(cfg.vision_coords)
+        c_in = 5 if self.coords else 3
         for i, c in enumerate(cfg.vision_channels):
             conv = (nn.Conv2d(c_in, c, cfg.vision_stem, stride=cfg.vision_stem) if i == 0
                     else nn.Conv2d(c_in, c, 3, stride=2, padding=1))
@@ -72,6 +105,11 @@ class VisionEncoder(nn.Module):
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         x = images.permute(0, 3, 1, 2).float().mul_(1.0 / 127.5).sub_(1.0)      # (B, 3, H, W)
+        if self.coords:                                                           # (B, 5, H, W)
+            b, _, h, w = x.shape
+            ys = torch.linspace(-1.0, 1.0, h, device=x.device).view(1, 1, h, 1).expand(b, 1, h, w)
+            xs = torch.linspace(-1.0, 1.0, w, device=x.device).view(1, 1, 1, w).expand(b, 1, h, w)
+            x = torch.cat([x, xs, ys], 1)
         x = self.convs(x)                                                         # (B, C, H', W')
         if x.shape[-1] != self.grid or x.shape[-2] != self.grid:
             x = F.adaptive_avg_pool2d(x, self.grid)                               # (B, C, G, G)
@@ -83,8 +121,8 @@ class ObservationTokenizer(nn.Module):
 
     Order: agent-view grid (G*G), wrist grid (G*G), language token, proprio token.
     Inputs: images (B, H, W, 3) uint8 per camera, ``lang`` (B, 384) frozen sentence
-    embedding (linear projection -> 1 token), ``proprio`` (B, 14) already z-scored
-    (linear projection -> 1 token).  A learned embedding per token position (which also
+    embedding (linear projection -> 1 token), ``proprio`` (B, F) the features of
+    :func:`proprio_features` (linear projection -> 1 token).  A learned embedding per token position (which also
     tells the cameras apart) is added.
     """
 
@@ -92,7 +130,7 @@ class ObservationTokenizer(nn.Module):
         super().__init__()
         self.vision = VisionEncoder(cfg)
         self.lang_proj = nn.Linear(cfg.lang_dim, cfg.d_model)
-        self.proprio_proj = nn.Linear(cfg.proprio_dim, cfg.d_model)
+        self.proprio_proj = nn.Linear(max(1, cfg.proprio_feature_dim), cfg.d_model)
         self.pos = nn.Parameter(torch.randn(cfg.num_prefix_tokens, cfg.d_model) * 0.02)
         self.n_img = cfg.grid * cfg.grid
 

@@ -1,4 +1,5 @@
-"""Image augmentation: random shift (DrQ-style), drawn independently per example.
+"""Image augmentation, drawn independently per example: random shift (DrQ-style),
+colour jitter and camera dropout.
 
 ``random_shift`` pads each image by ``pad`` pixels with edge replication and crops a
 random H x W window: output pixel (i, j) of example b is input pixel
@@ -28,3 +29,31 @@ def random_shift(images: torch.Tensor, pad: int = 4, generator: torch.Generator 
     for i, (dy, dx) in enumerate(off):
         out[i] = padded[i, dy:dy + h, dx:dx + w]
     return out
+
+
+def color_jitter(images: torch.Tensor, strength: float, generator: torch.Generator | None = None) -> torch.Tensor:
+    """images (B, H, W, 3) uint8 -> jittered copy (B, H, W, 3) uint8.
+
+    Per example: a brightness offset ``U(-s, s) * 64``, a contrast factor ``1 + U(-s, s)``
+    about the image mean and a per-channel gain ``1 + U(-s, s) / 2`` (5 draws per example
+    from ``generator``), then clamped to [0, 255].  ``strength <= 0`` returns the input."""
+    if strength <= 0:
+        return images
+    b = images.shape[0]
+    u = (torch.rand((b, 5), generator=generator) * 2.0 - 1.0) * float(strength)
+    x = images.float()
+    mean = x.mean(dim=(1, 2, 3), keepdim=True)
+    contrast = (1.0 + u[:, 0]).view(b, 1, 1, 1)
+    gain = (1.0 + 0.5 * u[:, 1:4]).view(b, 1, 1, 3)
+    bright = (64.0 * u[:, 4]).view(b, 1, 1, 1)
+    x = ((x - mean) * contrast + mean) * gain + bright
+    return x.round_().clamp_(0, 255).to(images.dtype)
+
+
+def camera_dropout(images: torch.Tensor, p: float, generator: torch.Generator | None = None) -> torch.Tensor:
+    """Blank whole images (B, H, W, C) with probability ``p`` each (one draw per example);
+    a blanked image is all zeros.  ``p <= 0`` returns the input."""
+    if p <= 0:
+        return images
+    keep = torch.rand(images.shape[0], generator=generator) >= float(p)
+    return images * keep.view(-1, 1, 1, 1).to(images.dtype)

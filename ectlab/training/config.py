@@ -17,6 +17,8 @@ class TrainConfig:
     mode: str = "standard"               # "standard" | "ect_data" | "ect_loss" (paper Sec. 5.1)
     original_files: tuple[str, ...] = ()  # HDF5 files of the original demonstrations (one per task)
     original_demos: tuple[tuple[str, ...] | None, ...] | None = None  # per original file: demo names to use (None = all), e.g. from nested_subsets
+    heldout_demos: tuple[tuple[str, ...], ...] | None = None  # per original file: held-out demo names (validation split, never trained on); None = no validation
+    validate_every: int = 0              # also validate (EMA weights) every this many updates; 0 = only at the end
     counterpart_files: tuple[str, ...] = ()  # ect_data without pair_index: every demo of these files joins the pool
     pair_index: str | None = None        # pair-index CSV; ect_loss pairs / ect_data counterparts whose source is a selected original
     embeddings: str | None = None        # save_embeddings() file of the instructions; None = embed with MiniLM at start
@@ -31,6 +33,8 @@ class TrainConfig:
     grad_clip: float = 1.0               # max global gradient L2 norm (<= 0 disables)
     ema_decay: float = 0.99              # EMA of weights, effective decay min(ema_decay, (1+k)/(10+k)) at update k; 0 disables (openpi: 0.99)
     shift_pad: int = 4                   # random-shift augmentation: pad (replicate) + random crop, pixels; 0 disables
+    color_jitter: float = 0.0            # colour / brightness / contrast augmentation strength (0 disables; see augment.color_jitter)
+    wrist_dropout: float = 0.0           # probability of blanking the wrist image of a training example (0 disables)
     seed: int = 0                        # master seed: initialisation, sampler, noise / time / augmentation draws
     threads: int = 2                     # torch.set_num_threads
     device: str = "auto"                 # "auto" (CUDA if available), "cpu", "cuda", "cuda:1", ...
@@ -43,6 +47,8 @@ class TrainConfig:
             raise ValueError("ect_loss needs an even batch_size and a pair_index")
         if self.steps < 1 or self.batch_size < 1 or self.warmup_steps < 0:
             raise ValueError("steps and batch_size must be >= 1, warmup_steps >= 0")
+        if not 0.0 <= self.wrist_dropout < 1.0 or self.color_jitter < 0:
+            raise ValueError("wrist_dropout must be in [0, 1) and color_jitter >= 0")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError("ema_decay must be in [0, 1)")
         object.__setattr__(self, "original_files", tuple(str(p) for p in self.original_files))
@@ -53,6 +59,15 @@ class TrainConfig:
             object.__setattr__(self, "original_demos",
                                tuple(None if d is None else tuple(str(n) for n in d) for d in self.original_demos))
         object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
+        if self.heldout_demos is not None:
+            if len(self.heldout_demos) != len(self.original_files):
+                raise ValueError("heldout_demos must have one entry per original file")
+            object.__setattr__(self, "heldout_demos", tuple(tuple(str(n) for n in d) for d in self.heldout_demos))
+            if self.original_demos is not None:
+                for f, tr, ho in zip(self.original_files, self.original_demos, self.heldout_demos):
+                    leak = sorted(set(tr or ()) & set(ho))
+                    if leak:
+                        raise ValueError(f"{f}: held-out demos {leak} are also in the training selection")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

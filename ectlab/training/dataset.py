@@ -35,7 +35,7 @@ import torch
 
 from ..policy.config import CAMERA_KEYS, PROPRIO_KEYS
 from ..policy.normalization import NormStats
-from .augment import random_shift
+from .augment import camera_dropout, color_jitter, random_shift
 
 
 @dataclass(frozen=True)
@@ -240,11 +240,16 @@ class DemoDataset:
 
     # ------------------------------------------------------------------ batches
     def get_batch(self, indices: np.ndarray | torch.Tensor, generator: torch.Generator | None = None,
-                  shift_pad: int = 0) -> dict[str, torch.Tensor]:
+                  shift_pad: int = 0, color_strength: float = 0.0,
+                  wrist_dropout: float = 0.0) -> dict[str, torch.Tensor]:
         """Batch dict for example rows ``indices`` (B,) (see :mod:`ectlab.policy.base` for keys).
 
         ``shift_pad > 0`` applies :func:`~ectlab.training.augment.random_shift` to each camera,
-        offsets drawn independently per example and camera from ``generator``.
+        offsets drawn independently per example and camera from ``generator``;
+        ``color_strength > 0`` then applies :func:`~ectlab.training.augment.color_jitter`
+        (one draw per example, the same for both cameras' scene) and ``wrist_dropout > 0``
+        blanks the wrist image of that share of examples.  Draws happen only for enabled
+        augmentations, so a config without them consumes the generator as before.
         Extra keys: ``index`` (B,) rows, ``instruction_id`` (B,).
         """
         idx = torch.as_tensor(np.asarray(indices), dtype=torch.long)
@@ -253,6 +258,14 @@ class DemoDataset:
         if shift_pad > 0:
             av = random_shift(av, shift_pad, generator)
             wr = random_shift(wr, shift_pad, generator)
+        if color_strength > 0:
+            g_state = None if generator is None else generator.get_state()
+            av = color_jitter(av, color_strength, generator)
+            if generator is not None:            # same photometric draw for the wrist view
+                generator.set_state(g_state)
+            wr = color_jitter(wr, color_strength, generator)
+        if wrist_dropout > 0:
+            wr = camera_dropout(wr, wrist_dropout, generator)
         chunk = self.chunk_index.index_select(0, idx)                               # (B, Hc)
         instr = self.example_instruction.index_select(0, idx)
         return {

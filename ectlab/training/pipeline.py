@@ -18,7 +18,15 @@ from .train import train
 def grid_train_config(*, arch: str, method: str, scale: int, seed: int, demo_files, subsets: str,
                       embeddings: str, pair_index: str | None, image_size: int, steps: int, batch_size: int,
                       lr: float, warmup_steps: int, ema_decay: float, horizon: int, checkpoint_every: int,
-                      device: str, threads: int) -> TrainConfig:
+                      device: str, threads: int, recipe: dict | None = None,
+                      validate_every: int = 0) -> TrainConfig:
+    """The TrainConfig of one grid job.
+
+    ``recipe``: the shared training recipe, ``{"policy": {PolicyConfig field: value},
+    "train": {TrainConfig field: value}}`` (config key ``training.recipe``), applied on top
+    of the grid's settings; held-out demos (subsets.json ``heldout``) become the job's
+    validation split.
+    """
     with open(subsets) as fh:
         sub = json.load(fh)
     if str(scale) not in sub:
@@ -28,24 +36,37 @@ def grid_train_config(*, arch: str, method: str, scale: int, seed: int, demo_fil
     missing = [p for p in files if p not in chosen]
     if missing:
         raise ValueError(f"{subsets} does not list demo file(s) {missing}")
-    return TrainConfig(
-        policy=PolicyConfig(arch=arch, image_size=int(image_size), horizon=int(horizon)),
+    recipe = dict(recipe or {})
+    unknown = set(recipe) - {"policy", "train"}
+    if unknown:
+        raise ValueError(f"training recipe: unknown sections {sorted(unknown)} (expected 'policy', 'train')")
+    pol = PolicyConfig.from_dict({"arch": arch, "image_size": int(image_size), "horizon": int(horizon),
+                                  **dict(recipe.get("policy") or {})})
+    held = sub.get("heldout", {})
+    heldout = tuple(tuple(held.get(p, [])) for p in files) if any(held.get(p) for p in files) else None
+    cfg = TrainConfig(
+        policy=pol, heldout_demos=heldout, validate_every=int(validate_every),
         mode=method, original_files=tuple(files), original_demos=tuple(tuple(chosen[p]) for p in files),
         pair_index=pair_index if method != "standard" else None, embeddings=embeddings,
         steps=int(steps), batch_size=int(batch_size), lr=float(lr), warmup_steps=int(warmup_steps),
         ema_decay=float(ema_decay), seed=int(seed), threads=int(threads), device=device,
         checkpoint_every=int(checkpoint_every),
     )
+    extra = dict(recipe.get("train") or {})
+    return cfg.replace(**extra) if extra else cfg
 
 
 def train_grid_job(*, work_dir: str, outputs: dict, **kw) -> dict:
-    """Train (or resume) into ``work_dir``; copy policy.pt, log.csv, config.json and
-    versions.json to the declared ``outputs`` (keys policy, log_csv, config, versions)."""
+    """Train (or resume) into ``work_dir``; copy policy.pt, log.csv, config.json,
+    versions.json and validation.json to the declared ``outputs`` (keys policy, log_csv,
+    config, versions, validation; a missing key is not copied)."""
     cfg = grid_train_config(**kw)
     summary = train(cfg, work_dir)
     src = Path(work_dir)
     for key, name in (("policy", "policy.pt"), ("log_csv", "log.csv"), ("config", "config.json"),
-                      ("versions", "versions.json")):
+                      ("versions", "versions.json"), ("validation", "validation.json")):
+        if key not in outputs:
+            continue
         Path(outputs[key]).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(src / name, outputs[key])
     return {k: v for k, v in summary.items() if k != "instructions"}

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import os
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -44,21 +45,44 @@ def _natural(name: str):
     return (0, int(tail), name) if tail.isdigit() else (1, 0, name)
 
 
-def write_subsets(demo_paths: Sequence[str], out_json: str, scales: Sequence[int], demos_per_task: int | None,
-                  seed: int) -> dict[str, dict[str, list[str]]]:
-    """Write ``{scale: {demo file: [demo names]}}`` for the data-scale sweep.
+HELDOUT_KEY = "heldout"
 
-    The 100% pool of a task is ``demos_per_task`` of its demos (all when None); a scale of
-    s percent keeps ``s / 100`` of that pool. All subsets of a task come from one seeded
-    permutation, so 25% is inside 50% is inside 100% (and inside the full file).
+
+def heldout_split(names: Sequence[str], n_heldout: int, seed: int, key: str) -> tuple[list[str], list[str]]:
+    """(train names, held-out names) of one demo file: the first ``n_heldout`` names of a
+    permutation seeded by ``derive_seed(seed, "heldout", key)``; both in natural order.
+    ``n_heldout`` must leave at least one training demo."""
+    names = sorted(set(names), key=_natural)
+    if n_heldout < 0 or (n_heldout and n_heldout >= len(names)):
+        raise ValueError(f"{key}: cannot hold out {n_heldout} of {len(names)} demos (at least one must be trained on)")
+    rng = np.random.Generator(np.random.PCG64(derive_seed(seed, "heldout", key)))
+    perm = [names[i] for i in rng.permutation(len(names))]
+    held = set(perm[:n_heldout])
+    return [n for n in names if n not in held], [n for n in names if n in held]
+
+
+def write_subsets(demo_paths: Sequence[str], out_json: str, scales: Sequence[int], demos_per_task: int | None,
+                  seed: int, heldout_per_task: int = 0) -> dict[str, dict[str, list[str]]]:
+    """Write ``{scale: {demo file: [demo names]}, "heldout": {demo file: [demo names]}}``.
+
+    First ``heldout_per_task`` demos of every file are set aside (:func:`heldout_split`,
+    keyed by the file's basename so the split does not depend on the directory): the
+    validation split, never trained on at any scale.  The 100% pool of a task is
+    ``demos_per_task`` of the remaining demos (all when None); a scale of s percent keeps
+    ``s / 100`` of that pool.  All subsets of a task come from one seeded permutation, so
+    25% is inside 50% is inside 100%.
     """
     import json
 
     from ..demos import demo_names, open_demo_file
     names_by_file: dict[str, list[str]] = {}
+    heldout: dict[str, list[str]] = {}
     for p in demo_paths:
         with open_demo_file(p) as f:
-            names_by_file[str(p)] = demo_names(f)
+            names = demo_names(f)
+        train, held = heldout_split(names, int(heldout_per_task), seed, os.path.basename(str(p)))
+        names_by_file[str(p)] = train
+        heldout[str(p)] = held
     out: dict[str, dict[str, list[str]]] = {}
     for scale in sorted({int(s) for s in scales}):
         per_file = {}
@@ -67,6 +91,7 @@ def write_subsets(demo_paths: Sequence[str], out_json: str, scales: Sequence[int
             frac = pool * scale / 100 / len(names)
             per_file[p] = nested_subsets({p: names}, [frac], seed)[frac][p]
         out[str(scale)] = per_file
+    out[HELDOUT_KEY] = heldout
     with open(out_json, "w") as fh:
         json.dump(out, fh, indent=1, sort_keys=True)
     return out

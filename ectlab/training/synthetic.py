@@ -37,7 +37,7 @@ def _demo(rng: np.random.Generator, T: int, size: int):
     quat = np.tile(np.array([1, 0, 0, 0], np.float32), (T, 1))
     grip = ((acts[:, 6:7] + 1) * 0.02).astype(np.float32)
     joints = rng.normal(0, 0.3, (T, 6)).astype(np.float32)
-    return img, wrist, ee, quat, grip, joints, acts
+    return img, wrist, ee, quat, grip, joints, acts, target
 
 
 def _write_group(g: h5py.Group, T: int, av, wr, ee, quat, grip, joints, acts, attrs: dict) -> None:
@@ -70,10 +70,11 @@ def write_synthetic_demos(path: str | os.PathLike, n_demos: int = 4, lengths: in
     with h5py.File(path, "w") as f:
         data = f.create_group("data")
         for i, T in enumerate(lens):
-            parts = _demo(rng, T, image_size)
+            *parts, target = _demo(rng, T, image_size)
             _write_group(data.create_group(f"demo_{i}"), T, *parts,
                          {"instruction": instruction, "suite": suite, "task": task, "seed": seed,
-                          "scene": json.dumps({"synthetic": True, "demo": i})})
+                          "scene": json.dumps({"synthetic": True, "demo": i}),
+                          "layout": json.dumps({"target": [float(target[0]), float(target[1]), 0.0]})})
         f.attrs.update({"suite": suite, "task": task, "instruction": instruction,
                         "env_args": json.dumps({"image_size": image_size, "control_hz": 20}),
                         "total": int(sum(lens)), "attempts": len(lens), "successes": len(lens)})
@@ -101,6 +102,9 @@ def write_mirrored_counterparts(src: str | os.PathLike, dst: str | os.PathLike,
             acts = get("actions").copy()
             acts[:, 1] *= -1
             attrs = {k: g.attrs[k] for k in g.attrs if k != "num_samples"}
+            if "layout" in attrs:                 # the image is flipped left-right: target x mirrored
+                lay = json.loads(attrs["layout"])
+                attrs["layout"] = json.dumps({k: [-v[0], v[1], v[2]] for k, v in lay.items()})
             _write_group(data.create_group(name), len(ext), av, wr, ee, get("obs/ee_quat"), get("obs/gripper_qpos"),
                          get("obs/joint_pos"), acts, attrs)
             rows.append({"suite": str(fs.attrs["suite"]), "task": str(fs.attrs["task"]),

@@ -21,6 +21,7 @@ rule demos:
         max_attempts=config["demos"]["max_attempts_factor"] * config["demos"]["n_per_task"],
         layout_noise=config["demos"]["layout_noise"],
         waypoint_noise=config["demos"]["waypoint_noise"],
+        action_noise=config["demos"]["action_noise"],
         image_size=config["sim"]["image_size"],
         control_hz=config["sim"]["control_hz"],
         physics_dt=config["sim"]["physics_dt"],

@@ -50,6 +50,7 @@ rule data_subsets:
         "results/logs/data_subsets.log",
     params:
         demos_per_task=config["training"]["demos_per_task"],
+        heldout_per_task=config["training"]["heldout_per_task"],
         scales=sorted({g["scale"] for g in config["training"]["grid"]} | {100}),
         seed=config["seed"],
     script:
@@ -68,6 +69,7 @@ rule train:
         log_csv="results/models/{arch}/{method}/s{scale}/seed{seed}/log.csv",
         config="results/models/{arch}/{method}/s{scale}/seed{seed}/config.json",
         versions="results/models/{arch}/{method}/s{scale}/seed{seed}/versions.json",
+        validation="results/models/{arch}/{method}/s{scale}/seed{seed}/validation.json",
     log:
         "results/logs/train/{arch}_{method}_s{scale}_seed{seed}.log",
     benchmark:
@@ -96,6 +98,8 @@ rule train:
         horizon=config["training"]["horizon"],
         checkpoint_every=config["training"]["checkpoint_every"],
         device=config["training"]["device"],
+        validate_every=config["training"]["validate_every"],
+        recipe=config["training"]["recipe"],
         work_dir=lambda wc: f"results/work/train/{wc.arch}_{wc.method}_s{wc.scale}_seed{wc.seed}",
     script:
         "../scripts/train_policy.py"
@@ -113,8 +117,24 @@ rule training_curves:
         "../scripts/training_curves.py"
 
 
+rule validation_table:
+    """Offline validation of every model on the held-out split: loss, open-loop error,
+    branch accuracy, image reliance, vision probe (final step), and its curves."""
+    input:
+        [f"{model_dir(*j)}/validation.json" for j in training_jobs()],
+    output:
+        csv="results/tables/validation.csv",
+        md="results/tables/validation.md",
+        png="results/figures/validation.png",
+    log:
+        "results/logs/validation_table.log",
+    script:
+        "../scripts/validation_table.py"
+
+
 rule train_all:
-    """Target: the whole training grid and its curves."""
+    """Target: the whole training grid, its curves and its validation table."""
     input:
         all_model_paths(),
         rules.training_curves.output,
+        rules.validation_table.output,

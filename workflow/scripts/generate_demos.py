@@ -33,5 +33,6 @@ stats = generate_demos(
     image_size=p.image_size,
     control_hz=p.control_hz,
     physics_dt=p.physics_dt,
+    action_noise=p.action_noise,
 )
 print(stats)

@@ -21,6 +21,7 @@ summary = train_grid_job(
     image_size=p.image_size, steps=p.steps, batch_size=p.batch_size, lr=p.lr,
     warmup_steps=p.warmup_steps, ema_decay=p.ema_decay, horizon=p.horizon,
     checkpoint_every=p.checkpoint_every, device=p.device, threads=snakemake.threads,
+    validate_every=p.validate_every, recipe=dict(p.recipe),
     work_dir=p.work_dir, outputs=dict(snakemake.output),
 )
 print(summary)

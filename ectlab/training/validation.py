@@ -1,0 +1,325 @@
+"""Offline validation of a policy on held-out demonstrations (no simulator).
+
+A *validation set* is the held-out split of every task (``results/subsets/subsets.json``
+key ``heldout``, never trained on) plus the kept counterparts of those held-out demos
+(pair-index rows whose source is held out).  :func:`validate` reports:
+
+* ``heldout_loss``      mean flow-matching loss on held-out original timesteps, with
+                        noise and time drawn from a fixed seed (so two models or two
+                        checkpoints see the same draws);
+* ``chunk_mse`` / ``first_mse``  open-loop error of the decoded chunk: mean squared
+                        error (raw action units) of the K-step Euler decode against the
+                        recorded chunk, whole chunk / first action;
+* ``branch_acc``        branch accuracy.  A *family* is one held-out original with its
+                        kept counterparts (same instruction, mirrored / shifted scenes).
+                        For every member and probe time t, the decoded chunk's summed
+                        translation is compared with every member's recorded summed
+                        translation of ``actions[t : t + H]``; the decode is correct when
+                        the nearest is its own.  Also per transform
+                        (``branch_acc_by_transform``; ``original`` for the source branch);
+* ``image_follow``      image reliance: the same decodes with only the agent view
+                        replaced by another member's (same t); the share whose nearest
+                        recorded translation is that other member's (1 = the agent view
+                        alone picks the branch, 0 = it is ignored); ``image_follow_t0``
+                        the same at t = 0, where proprio is identical across branches;
+* ``probe_cm``          vision probe: ridge regression (closed form) from the policy's
+                        agent-view tokens at t = 0 to the planar (x, y) of every object
+                        and fixture of the scene, fitted per task on the training demos'
+                        (and their counterparts') first frames, evaluated on the
+                        held-out families; mean Euclidean error in cm.
+
+Shapes: decoded and recorded chunks are (n, H, A); translations (n, 3).
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import h5py
+import numpy as np
+import torch
+
+from ..policy.config import CAMERA_KEYS
+from ..seeding import derive_seed
+from .dataset import DemoDataset, path_key
+
+PROBE_TIMES = (0, 8, 16)        # timesteps at which every family member is decoded
+RIDGE_LAMBDA = 10.0             # ridge penalty of the vision probe (on standardised tokens)
+MAX_LOSS_EXAMPLES = 512         # held-out timesteps scored for loss / open-loop error
+
+
+@dataclass
+class Family:
+    """Indices into the validation dataset: the original first, then its counterparts."""
+
+    members: list[int]
+    transforms: list[str]
+
+
+@dataclass
+class ValidationSet:
+    dataset: DemoDataset
+    n_originals: int                 # demos [0, n_originals) of ``dataset`` are held-out originals
+    families: list[Family]
+    probe_train: DemoDataset | None  # training demos (first frames) for the vision probe
+
+
+def _pairs(pair_index: str | None):
+    if not pair_index or not os.path.exists(pair_index):
+        return None
+    from .samplers import read_pair_index
+    from .train import _resolve_file
+    from pathlib import Path
+    df = read_pair_index(pair_index)
+    base = Path(pair_index).parent
+    return df.assign(source_file=[path_key(_resolve_file(p, base)) for p in df["source_file"]],
+                     counterpart_file=[_resolve_file(p, base) for p in df["counterpart_file"]])
+
+
+def _with_counterparts(files: Sequence[str], names: Sequence[Sequence[str]], pairs):
+    """(files, names) of the originals followed by their kept counterparts, and the rows."""
+    files, names = list(files), [list(n) for n in names]
+    rows = []
+    if pairs is not None:
+        wanted = {(path_key(f), n) for f, ns in zip(files, names) for n in ns}
+        keep = [(sf, sd) in wanted for sf, sd in zip(pairs["source_file"], pairs["source_demo"])]
+        rows = pairs[keep].reset_index(drop=True)
+        by_file: dict[str, set[str]] = {}
+        for f, n in zip(rows["counterpart_file"], rows["counterpart_demo"]):
+            by_file.setdefault(f, set()).add(n)
+        for f in sorted(by_file):
+            files.append(f)
+            names.append(sorted(by_file[f]))
+    return files, names, rows
+
+
+def build_validation_set(original_files: Sequence[str], heldout: Sequence[Sequence[str]],
+                         pair_index: str | None, embeddings: Mapping[str, np.ndarray], horizon: int,
+                         train_demos: Sequence[Sequence[str]] | None = None) -> ValidationSet:
+    """Load the held-out originals (``heldout`` aligned with ``original_files``) and their
+    counterparts; ``train_demos`` (aligned too) gives the vision probe's fitting set."""
+    pairs = _pairs(pair_index)
+    sel = [(f, list(h)) for f, h in zip(original_files, heldout) if h]
+    if not sel:
+        raise ValueError("the validation split is empty (heldout_per_task = 0?)")
+    files, names, rows = _with_counterparts([f for f, _ in sel], [h for _, h in sel], pairs)
+    ds = DemoDataset(files, names, horizon=horizon, embeddings=embeddings)
+    n_orig = sum(len(h) for _, h in sel)
+    fams: list[Family] = []
+    for i in range(n_orig):
+        d = ds.demos[i]
+        fam = Family([i], ["original"])
+        if len(rows):
+            m = rows[(rows["source_file"] == path_key(d.file)) & (rows["source_demo"] == d.name)]
+            for cf, cd, tr in zip(m["counterpart_file"], m["counterpart_demo"], m["transform"]):
+                fam.members.append(ds.demo_index(cf, cd))
+                fam.transforms.append(str(tr))
+        fams.append(fam)
+    probe = None
+    if train_demos is not None:
+        tf, tn, _ = _with_counterparts(original_files, train_demos, pairs)
+        probe = DemoDataset(tf, tn, horizon=horizon, embeddings=embeddings)
+    return ValidationSet(ds, n_orig, fams, probe)
+
+
+# ----------------------------------------------------------------------------- helpers
+def _decode(policy, batch: dict, seed: int) -> torch.Tensor:
+    b = batch["lang_emb"].shape[0]
+    g = torch.Generator().manual_seed(derive_seed(seed, "validation_decode"))
+    noise = torch.randn(b, policy.cfg.horizon, policy.cfg.action_dim, generator=g)
+    return policy.sample_actions(batch, noise=noise)
+
+
+def _rows_batch(ds: DemoDataset, rows: np.ndarray) -> dict:
+    batch = ds.get_batch(rows)
+    return {k: v for k, v in batch.items() if k not in ("index", "instruction_id")}
+
+
+def _layout_xy(ds: DemoDataset, demo: int) -> tuple[str, np.ndarray] | None:
+    """(task, flattened planar positions of the demo's initial layout), None without one."""
+    d = ds.demos[demo]
+    with h5py.File(d.file, "r") as f:
+        lay = f["data"][d.name].attrs.get("layout")
+    if lay is None:
+        return None
+    lay = json.loads(lay.decode() if isinstance(lay, bytes) else lay)
+    keys = sorted(lay)
+    return d.task, np.array([lay[k][:2] for k in keys], dtype=np.float64).reshape(-1)
+
+
+@torch.no_grad()
+def _agent_tokens(policy, ds: DemoDataset, rows: np.ndarray) -> np.ndarray:
+    imgs = ds.agentview.index_select(0, torch.as_tensor(rows, dtype=torch.long)).to(policy.device)
+    return policy.tokenizer.vision(imgs).flatten(1).cpu().double().numpy()       # (n, G*G*D)
+
+
+def _ridge_fit_predict(x: np.ndarray, y: np.ndarray, xt: np.ndarray, lam: float) -> np.ndarray:
+    mu, sd = x.mean(0), x.std(0) + 1e-6
+    xs, xts = (x - mu) / sd, (xt - mu) / sd
+    ym = y.mean(0)
+    # dual form: n is far below the feature count
+    k = xs @ xs.T
+    alpha = np.linalg.solve(k + lam * np.eye(len(k)), y - ym)
+    return ym + (xts @ xs.T) @ alpha
+
+
+# ----------------------------------------------------------------------------- metrics
+@torch.no_grad()
+def validate(policy, vs: ValidationSet, seed: int = 0, probe_times: Sequence[int] = PROBE_TIMES) -> dict:
+    """All metrics of the module docstring for ``policy`` (put in eval mode by the caller)."""
+    ds = vs.dataset
+    out: dict = {}
+    # ---- held-out loss and open-loop error on original timesteps
+    orig_rows = ds.examples_of(list(range(vs.n_originals)))
+    rng = np.random.Generator(np.random.PCG64(derive_seed(seed, "validation_rows")))
+    if len(orig_rows) > MAX_LOSS_EXAMPLES:
+        orig_rows = np.sort(rng.choice(orig_rows, MAX_LOSS_EXAMPLES, replace=False))
+    batch = _rows_batch(ds, orig_rows)
+    g = torch.Generator().manual_seed(derive_seed(seed, "validation_loss"))
+    out["heldout_loss"] = float(policy.loss(batch, generator=g).mean())
+    pred = _decode(policy, batch, seed)
+    err = (pred - batch["actions"].to(pred.device)).pow(2)
+    out["chunk_mse"] = float(err.mean())
+    out["first_mse"] = float(err[:, 0].mean())
+    out["n_heldout_demos"] = int(vs.n_originals)
+    # ---- branch accuracy and image reliance
+    fams = [f for f in vs.families if len(f.members) > 1]
+    out["n_families"] = len(fams)
+    if fams:
+        correct, by_tr, follow, follow0 = [], {}, [], []
+        for fam in fams:
+            for t in probe_times:
+                if any(t >= ds.demo_length[m] for m in fam.members):
+                    continue
+                rows = np.array([ds.example_index(m, t) for m in fam.members])
+                b = _rows_batch(ds, rows)
+                gt = b["actions"][:, :, :3].sum(1).double()                      # (k, 3)
+                dec = _decode(policy, b, seed)[:, :, :3].sum(1).double().cpu()   # (k, 3)
+                nearest = torch.cdist(dec, gt).argmin(1).numpy()
+                for j, tr in enumerate(fam.transforms):
+                    ok = bool(nearest[j] == j)
+                    correct.append(ok)
+                    by_tr.setdefault(tr, []).append(ok)
+                # agent view of member j replaced by member (j + s) % k, every shift s
+                k = len(fam.members)
+                for s in range(1, k):
+                    perm = [(j + s) % k for j in range(k)]
+                    bs = dict(b)
+                    bs[CAMERA_KEYS[0]] = b[CAMERA_KEYS[0]][perm]
+                    near = torch.cdist(_decode(policy, bs, seed)[:, :, :3].sum(1).double().cpu(), gt).argmin(1)
+                    hits = (near.numpy() == np.array(perm)).tolist()
+                    follow += hits
+                    if t == 0:
+                        follow0 += hits
+        out["branch_acc"] = float(np.mean(correct)) if correct else None
+        out["branch_acc_by_transform"] = {k: float(np.mean(v)) for k, v in sorted(by_tr.items())}
+        out["image_follow"] = float(np.mean(follow)) if follow else None
+        out["image_follow_t0"] = float(np.mean(follow0)) if follow0 else None
+        out["n_branch_decodes"] = len(correct)
+    # ---- vision probe
+    if vs.probe_train is not None:
+        out["probe_cm"] = _vision_probe(policy, vs)
+    return out
+
+
+def _vision_probe(policy, vs: ValidationSet) -> float | None:
+    pt, ds = vs.probe_train, vs.dataset
+    tr = [(i, _layout_xy(pt, i)) for i in range(pt.num_demos)]
+    tr = [(i, lay) for i, lay in tr if lay is not None]
+    te = [(m, _layout_xy(ds, m)) for fam in vs.families for m in fam.members]
+    te = [(m, lay) for m, lay in te if lay is not None]
+    if not tr or not te:
+        return None
+    x_tr = _agent_tokens(policy, pt, np.array([pt.example_index(i, 0) for i, _ in tr]))
+    x_te = _agent_tokens(policy, ds, np.array([ds.example_index(m, 0) for m, _ in te]))
+    errs = []
+    for task in sorted({lay[0] for _, lay in te}):
+        itr = [j for j, (_, lay) in enumerate(tr) if lay[0] == task]
+        ite = [j for j, (_, lay) in enumerate(te) if lay[0] == task]
+        if len(itr) < 3:
+            continue
+        y_tr = np.stack([tr[j][1][1] for j in itr])
+        y_te = np.stack([te[j][1][1] for j in ite])
+        pred = _ridge_fit_predict(x_tr[itr], y_tr, x_te[ite], RIDGE_LAMBDA)
+        errs.append(np.linalg.norm((pred - y_te).reshape(len(ite), -1, 2), axis=-1).reshape(-1))
+    return float(100 * np.concatenate(errs).mean()) if errs else None
+
+
+def heldout_from_subsets(subsets: str | Mapping, files: Sequence[str]) -> list[list[str]]:
+    """The held-out demo names of each of ``files`` from a subsets.json (missing: [])."""
+    if not isinstance(subsets, Mapping):
+        with open(subsets) as fh:
+            subsets = json.load(fh)
+    held = subsets.get("heldout", {})
+    return [list(held.get(str(f), [])) for f in files]
+
+
+# ----------------------------------------------------------------------------- tables / figures
+VALIDATION_COLUMNS = ("heldout_loss", "chunk_mse", "first_mse", "branch_acc", "image_follow", "image_follow_t0",
+                      "probe_cm")
+
+
+def _model_id(path: str) -> dict:
+    """arch / method / scale / seed from ``results/models/{arch}/{method}/s{scale}/seed{seed}/validation.json``."""
+    parts = str(path).replace("\\", "/").split("/")
+    return {"arch": parts[-5], "method": parts[-4], "scale": int(parts[-3].lstrip("s")),
+            "seed": int(parts[-2].replace("seed", ""))}
+
+
+def validation_table(paths: Sequence[str]):
+    """One row per model: the final validation row (every metric of :func:`validate`, and
+    branch accuracy per transform as ``branch_acc_<transform>``).  A missing or unreadable
+    file raises ``ValueError`` naming it."""
+    import pandas as pd
+    rows = []
+    for p in paths:
+        try:
+            hist = json.loads(open(p).read())
+            last = hist[-1]
+        except (OSError, ValueError, IndexError, KeyError) as e:
+            raise ValueError(f"{p}: not a validation file ({type(e).__name__}: {e})") from e
+        row = {**_model_id(p), "step": last["step"]}
+        row.update({k: last.get(k) for k in VALIDATION_COLUMNS})
+        for tr, v in (last.get("branch_acc_by_transform") or {}).items():
+            row[f"branch_acc_{tr}"] = v
+        rows.append(row)
+    df = pd.DataFrame(rows)
+    order = {"standard": 0, "ect_data": 1, "ect_loss": 2}
+    return df.sort_values(["arch", "method", "scale", "seed"],
+                          key=lambda c: c.map(order) if c.name == "method" else c,
+                          ascending=[True, True, False, True]).reset_index(drop=True)
+
+
+def validation_figure(paths: Sequence[str], out_png: str) -> None:
+    """Held-out loss, branch accuracy and image reliance against updates, one line per model."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from ..figures import save_figure
+    colors = {"standard": "tab:blue", "ect_data": "tab:orange", "ect_loss": "tab:green"}
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), dpi=100)
+    for p in paths:
+        m = _model_id(p)
+        hist = json.loads(open(p).read())
+        steps = [r["step"] for r in hist]
+        style = "-" if m["arch"] == "prefix" else "--"
+        for ax, key in zip(axes, ("heldout_loss", "branch_acc", "image_follow")):
+            ys = [r.get(key) for r in hist]
+            if any(y is not None for y in ys):
+                ax.plot(steps, [np.nan if y is None else y for y in ys], style, marker=".", lw=0.9,
+                        color=colors.get(m["method"], "k"),
+                        label=f"{m['arch']} {m['method']} s{m['scale']} seed{m['seed']}")
+    for ax, title in zip(axes, ("held-out flow-matching loss", "branch accuracy (held-out families)",
+                                "image reliance (agent view swapped)")):
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("update", fontsize=8)
+        ax.tick_params(labelsize=7)
+    axes[1].set_ylim(0, 1.02)
+    axes[2].set_ylim(0, 1.02)
+    if axes[0].lines:
+        axes[0].legend(fontsize=5, ncol=2)
+    fig.tight_layout()
+    save_figure(fig, out_png)
+    plt.close(fig)
