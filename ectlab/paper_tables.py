@@ -51,12 +51,13 @@ __all__ = [
 ]
 
 SUITE_ORDER = ("spatial", "object", "goal", "long")
-ARCH_ORDER = ("prefix", "cross")
-METHOD_ORDER = ("standard", "ect_data", "ect_loss")
+ARCH_ORDER = ("prefix", "cross", "replay")
+METHOD_ORDER = ("standard", "ect_data", "ect_loss", "replay")
 LABEL_ORDER = tuple(COARSE_LABELS) + ("retrieval_like",)
 SUITE_LABEL = {"spatial": "Spatial", "object": "Object", "goal": "Goal", "long": "Long"}
-ARCH_LABEL = {"prefix": "prefix", "cross": "cross"}
-METHOD_LABEL = {"standard": "Standard", "ect_data": "ECT data", "ect_loss": "ECT data + ECT loss"}
+ARCH_LABEL = {"prefix": "prefix", "cross": "cross", "replay": "-"}
+METHOD_LABEL = {"standard": "Standard", "ect_data": "ECT data", "ect_loss": "ECT data + ECT loss",
+                "replay": "Replay (nearest demo)"}   # the open-loop retriever reference (ectlab.eval.replay)
 CELL_LABEL = {"id": "ID", "sem": "Sem.", "obj": "Obj.", "swap": "Swap", "task": "Task", "env": "Env."}
 COARSE_LABEL_TEXT = {"correct": "Correct", "source_retrieval": "Source retr.",
                      "other_task_retrieval": "Other-task retr.", "collapse": "Collapse",

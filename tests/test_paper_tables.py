@@ -430,3 +430,16 @@ def test_dry_run_plans_every_paper_target(tmp_path):
     for path in ("results/tables/key_deltas.tex", "results/tables/swap_coverage.md",
                  "results/figures/trajectory_envelope.pdf", "results/figures/label_composition.png"):
         assert path in out, path
+
+
+def test_replay_reference_row_is_listed_last_without_a_gain():
+    rec = pd.concat([grid_records(), frame(episodes("replay", "replay", 100, 0, "spatial", "id", 9, 10),
+                                           episodes("replay", "replay", 100, 0, "spatial", "swap", 1, 10))])
+    five = T.five_cell(rec)
+    last = five[five["suite"] == "spatial"].iloc[-1]
+    assert last["method"] == "replay" and last["rate"] in (0.9, 0.1)
+    disp = T.five_cell_display(five)
+    assert disp.iloc[-1]["Method"] == "Replay (nearest demo)" and disp.iloc[-1]["ID"].startswith("90.0")
+    cm = T.counterfactual_main(rec)
+    r = cm[(cm["method"] == "replay") & (cm["cell"] == "swap")].iloc[0]
+    assert r["rate"] == 0.1 and math.isnan(r["gain"])

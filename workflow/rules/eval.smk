@@ -20,6 +20,11 @@ def all_eval_paths():
     return [eval_path(*j, s) for j in training_jobs() for s in SUITES]
 
 
+def replay_eval_paths():
+    """The replay reference's records, one file per suite."""
+    return [f"results/eval/replay/{s}.parquet" for s in SUITES]
+
+
 rule eval_episodes:
     """Stored episodes of one suite and cell: initial state, delivered instruction, goal."""
     output:
@@ -112,11 +117,41 @@ rule evaluate:
         "../scripts/evaluate_model.py"
 
 
+rule evaluate_replay:
+    """The replay reference row: open-loop replay of the nearest training demonstration
+    (nearest demonstrated instruction, then nearest initial layout) on one suite's episodes."""
+    input:
+        demos=all_demo_paths,
+        subsets="results/subsets/subsets.json",
+        episodes=lambda wc: [episode_path(wc.suite, c) for c in EVAL["cells"]],
+        embeddings="results/language/embeddings.npz",
+    output:
+        "results/eval/replay/{suite}.parquet",
+    log:
+        "results/logs/eval/replay_{suite}.log",
+    benchmark:
+        "results/benchmarks/eval/replay_{suite}.tsv"
+    threads: 1
+    resources:
+        mem_mb=EVAL["mem_mb"],
+        runtime=60,
+    params:
+        n_envs=EVAL["n_envs"],
+        n_exec=EVAL["n_exec"],
+        settle_steps=EVAL["settle_steps"],
+        terminate_on_success=EVAL["terminate_on_success"],
+        horizon=EVAL["horizon"],
+        scale=config["stats"]["main_scale"],
+    script:
+        "../scripts/evaluate_replay.py"
+
+
 rule eval_all:
     """Target: the oracle check, the records of every model and their labels."""
     input:
         rules.oracle_check.output,
         all_eval_paths(),
+        replay_eval_paths(),
         "results/tables/behaviour_labels.csv",
 
 

@@ -6,8 +6,8 @@ STATS = config["stats"]
 
 #: table -> (inputs it reads, statistics parameters it takes)
 PAPER_TABLES = {
-    "five_cell": (("records",), ("alpha",)),
-    "counterfactual_main": (("records",), ("main_scale", "alpha")),
+    "five_cell": (("records", "replay"), ("alpha",)),
+    "counterfactual_main": (("records", "replay"), ("main_scale", "alpha")),
     "decomposition": (("records",), ("B", "seed", "alpha", "main_scale")),
     "per_seed": (("records",), ("main_scale",)),
     "key_deltas": (("records",), ("B", "seed", "alpha", "main_scale")),
@@ -49,7 +49,8 @@ for _table, (_needs, _stats) in PAPER_TABLES.items():
         name:
             f"paper_table_{_table}"
         input:
-            records=all_eval_paths() if "records" in _needs else [],
+            records=(all_eval_paths() if "records" in _needs else [])
+            + (replay_eval_paths() if "replay" in _needs else []),
             labels=all_label_paths() if "labels" in _needs else [],
         output:
             csv=report(
