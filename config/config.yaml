@@ -41,10 +41,11 @@ counterparts:            # ECT data: mirrored / shifted counterparts, replayed a
       - {name: mirror_y, mirror: y, shift: [0.0, 0.0]}
       - {name: mirror_x_shift, mirror: x, shift: [0.08, 0.0]}
       - {name: mirror_xy_shift, mirror: xy, shift: [0.06, 0.06]}
-    goal:                # mirrors
-      - {name: mirror_x, mirror: x, shift: [0.0, 0.0]}
+    goal:                # the y-mirror only: the x- and xy-mirrors put the cabinet off the table, over the
+                         # arm's home pose (invalid initial scenes, 0% yield); no shift within +-0.16 m
+                         # makes them valid, so by the paper's rule (action-valid, visually separable,
+                         # yield >= 50%) they are dropped
       - {name: mirror_y, mirror: y, shift: [0.0, 0.0]}
-      - {name: mirror_xy, mirror: xy, shift: [0.0, 0.0]}
     long:                # a shift-augmented mix
       - {name: mirror_y, mirror: y, shift: [0.0, 0.0]}
       - {name: shift_left, mirror: null, shift: [0.0, 0.06]}

@@ -51,6 +51,21 @@ def in_workspace(scene) -> bool:
     return True
 
 
+def scene_invalid_reason(scene, goals=()) -> str | None:
+    """Why a transformed scene cannot be a counterpart's initial scene (None if it can):
+    the evaluation scenes' validity check (:func:`ectlab.eval.cells.invalid_reason`:
+    fixtures on the table, no overlaps, a cabinet that can be opened, a clear drawer
+    path, pushes the arm can reach), except that objects may lie up to
+    ``WORKSPACE_MARGIN`` beyond the workspace (shifted families need the room)."""
+    from .eval.cells import invalid_reason
+    if not in_workspace(scene):
+        return "transformed scene leaves the workspace"
+    reason = invalid_reason(scene, goals)
+    if reason is not None and reason.endswith("outside the workspace"):
+        return None
+    return None if reason is None else f"invalid initial scene: {reason}"
+
+
 def achieved_actions(rec: EpisodeRecorder, final_pos: np.ndarray) -> np.ndarray:
     """Stored counterpart actions: achieved translation, executed rotation and gripper."""
     cmd = np.stack(rec.actions).astype(np.float64)
@@ -81,8 +96,9 @@ def replay_counterpart(source: h5py.Group, transform: Transform, goals, image_si
     a fresh compile), only the renderer's GL context is shared.
     """
     scene = transform.scene(load_scene(source))
-    if not in_workspace(scene):
-        return False, None, scene, {"reason": "transformed scene leaves the workspace"}
+    reason = scene_invalid_reason(scene, goals)
+    if reason is not None:
+        return False, None, scene, {"reason": reason}
     own = env is None or not env.same_structure(scene)
     if own:
         env = ManipulationEnv(scene, image_size, control_hz, physics_dt, render=True)

@@ -188,3 +188,24 @@ def test_too_small_step_budget_filters_every_replay(built, tmp_path):
                                [Transform("mirror_y", "y")], 32, 20, 0.002, step_factor=0.2, step_margin=0)
     c = stats["counts"]["mirror_y"]
     assert c["attempted"] == 2 and c["kept"] == 0 and c["failed"] == 2
+
+
+def test_counterpart_scenes_pass_the_evaluation_validity_check():
+    """Goal's x- and xy-mirrors put the cabinet off the table over the arm's home pose and
+    are rejected before any replay; the y-mirror and Spatial's mirrors are valid scenes."""
+    from ectlab.counterparts import scene_invalid_reason
+    rng = np.random.default_rng(3)
+    goal = get_task("goal", "goal_00")
+    for _ in range(5):
+        s = sample_scene(goal, rng)
+        assert scene_invalid_reason(Transform("mirror_y", "y").scene(s), goal.goals) is None
+        for t in (Transform("mirror_x", "x"), Transform("mirror_xy", "xy")):
+            assert "cabinet off the table" in scene_invalid_reason(t.scene(s), goal.goals)
+        sp = sample_scene(get_task("spatial", "spatial_00"), rng)
+        for t in MIRRORS:
+            assert scene_invalid_reason(t.scene(sp), get_task("spatial", "spatial_00").goals) is None
+
+
+def test_default_goal_family_is_the_y_mirror_only():
+    from ectlab.config import validate_config
+    assert [t["name"] for t in validate_config({})["counterparts"]["transforms"]["goal"]] == ["mirror_y"]
