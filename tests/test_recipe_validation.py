@@ -231,3 +231,25 @@ def test_training_writes_validation_rows_and_resume_keeps_them(data, tmp_path):
     train(cfg, tmp_path / "fresh", embeddings=emb)
     fresh = json.loads((tmp_path / "fresh" / "validation.json").read_text())
     assert fresh == rows
+
+
+def test_validation_table_reads_final_rows_and_names_bad_files(tmp_path):
+    from ectlab.training.validation import validation_figure, validation_table
+    paths = []
+    for method, acc in (("standard", 0.5), ("ect_data", 0.9)):
+        p = tmp_path / "models" / "prefix" / method / "s100" / "seed0" / "validation.json"
+        p.parent.mkdir(parents=True)
+        p.write_text(json.dumps([{"step": 10, "branch_acc": 0.1, "heldout_loss": 2.0},
+                                 {"step": 20, "branch_acc": acc, "heldout_loss": 1.0, "image_follow": 0.3,
+                                  "branch_acc_by_transform": {"mirror_y": acc}}]))
+        paths.append(str(p))
+    df = validation_table(paths)
+    assert list(df["method"]) == ["standard", "ect_data"] and list(df["step"]) == [20, 20]
+    assert list(df["branch_acc"]) == [0.5, 0.9] and list(df["branch_acc_mirror_y"]) == [0.5, 0.9]
+    validation_figure(paths, str(tmp_path / "v.png"))
+    assert (tmp_path / "v.png").stat().st_size > 1000
+    bad = tmp_path / "models" / "prefix" / "ect_loss" / "s100" / "seed0" / "validation.json"
+    bad.parent.mkdir(parents=True)
+    bad.write_text("[]")
+    with pytest.raises(ValueError, match="ect_loss/s100/seed0/validation.json"):
+        validation_table(paths + [str(bad)])
