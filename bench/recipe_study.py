@@ -50,6 +50,8 @@ def main(argv=None) -> int:
     one.add_argument("--steps", type=int, default=None)
     one.add_argument("--out", default="results/recipe_study")
     one.add_argument("--config", default=None)
+    rv = sub.add_parser("revalidate", help="recompute the validation of finished runs")
+    rv.add_argument("--out", default="results/recipe_study")
     t = sub.add_parser("table")
     t.add_argument("--out", default="results/recipe_study")
     t.add_argument("--md", default="docs/recipe_study.md")
@@ -57,6 +59,10 @@ def main(argv=None) -> int:
     if a.cmd == "one":
         res = run_one(a.recipe, a.method, a.arch, a.seed, a.steps, a.out, a.config)
         print({k: res[k] for k in ("recipe", "method", "cpu_minutes_train", "id")})
+        return 0
+    if a.cmd == "revalidate":
+        from ectlab.recipe_study import revalidate
+        print(revalidate(a.out), "runs revalidated")
         return 0
     if a.cmd == "table":
         df = study_table(load_results(a.out))

@@ -153,6 +153,30 @@ def run_one(recipe: str, method: str = "standard", arch: str = "prefix", seed: i
     return result
 
 
+def revalidate(out: str = "results/recipe_study") -> int:
+    """Recompute the validation of every finished run from its ``policy.pt`` with the
+    current validation code and its data variant's pair index (also for Standard runs);
+    update ``result.json``.  Returns the number of runs updated."""
+    import torch
+    from .language import load_embeddings
+    from .training.config import TrainConfig
+    from .training.train import load_policy
+    from .training.validation import build_validation_set, validate
+    torch.set_num_threads(1)
+    emb = load_embeddings("results/language/embeddings.npz")
+    n = 0
+    for p in sorted(Path(out).glob("*/*/result.json")):
+        res = json.loads(p.read_text())
+        cfg = TrainConfig.from_dict(json.loads((p.parent / "config.json").read_text()))
+        root = data_root(RECIPES[res["recipe"]]["data"], out)
+        vs = build_validation_set(cfg.original_files, cfg.heldout_demos, f"{root}/counterparts/pair_index.csv", emb,
+                                  cfg.policy.horizon, train_demos=[list(x) for x in cfg.original_demos])
+        res["validation"] = {"step": cfg.steps, **validate(load_policy(p.parent / "policy.pt"), vs, seed=cfg.seed)}
+        p.write_text(json.dumps(res, indent=1, sort_keys=True) + "\n")
+        n += 1
+    return n
+
+
 def load_results(out: str = "results/recipe_study") -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted(Path(out).glob("*/*/result.json"))]
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 
-import mujoco
 import numpy as np
 import pandas as pd
 import pytest
@@ -39,6 +38,7 @@ def data(tmp_path_factory):
 
 # ----------------------------------------------------------------------------- features
 def test_rot6d_matches_mujoco_and_ignores_quaternion_sign():
+    import mujoco                       # after ectlab.sim has chosen the GL backend
     rng = np.random.default_rng(0)
     q = rng.normal(size=(20, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
@@ -253,3 +253,15 @@ def test_validation_table_reads_final_rows_and_names_bad_files(tmp_path):
     bad.write_text("[]")
     with pytest.raises(ValueError, match="ect_loss/s100/seed0/validation.json"):
         validation_table(paths + [str(bad)])
+
+
+def test_standard_models_are_validated_on_counterpart_families(data, tmp_path):
+    d, fs, emb = data
+    held = (("demo_0",), ("demo_1",))
+    train_names = tuple(tuple(n for n in (f"demo_{i}" for i in range(6)) if n not in h) for h in held)
+    cfg = debug_config(mode="standard", original_files=tuple(fs), original_demos=train_names, heldout_demos=held,
+                       validation_pairs=str(d / "pairs.csv"), steps=2, threads=1)
+    s = train(cfg, tmp_path / "std", embeddings=emb)
+    assert s["n_counterpart_demos"] == 0                      # trained on originals only ...
+    assert s["validation"]["n_families"] == 2                 # ... validated on the held-out families
+    assert 0.0 <= s["validation"]["branch_acc"] <= 1.0

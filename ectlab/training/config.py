@@ -18,6 +18,7 @@ class TrainConfig:
     original_files: tuple[str, ...] = ()  # HDF5 files of the original demonstrations (one per task)
     original_demos: tuple[tuple[str, ...] | None, ...] | None = None  # per original file: demo names to use (None = all), e.g. from nested_subsets
     heldout_demos: tuple[tuple[str, ...], ...] | None = None  # per original file: held-out demo names (validation split, never trained on); None = no validation
+    validation_pairs: str | None = None  # pair index whose counterparts of held-out demos form the validation families (None: pair_index); Standard models are validated on them too
     validate_every: int = 0              # also validate (EMA weights) every this many updates; 0 = only at the end
     counterpart_files: tuple[str, ...] = ()  # ect_data without pair_index: every demo of these files joins the pool
     pair_index: str | None = None        # pair-index CSV; ect_loss pairs / ect_data counterparts whose source is a selected original

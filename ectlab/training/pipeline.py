@@ -46,6 +46,7 @@ def grid_train_config(*, arch: str, method: str, scale: int, seed: int, demo_fil
     heldout = tuple(tuple(held.get(p, [])) for p in files) if any(held.get(p) for p in files) else None
     cfg = TrainConfig(
         policy=pol, heldout_demos=heldout, validate_every=int(validate_every),
+        validation_pairs=pair_index if heldout else None,
         mode=method, original_files=tuple(files), original_demos=tuple(tuple(chosen[p]) for p in files),
         pair_index=pair_index if method != "standard" else None, embeddings=embeddings,
         steps=int(steps), batch_size=int(batch_size), lr=float(lr), warmup_steps=int(warmup_steps),

@@ -398,7 +398,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
     val_rows: list[dict] = []
     if cfg.heldout_demos is not None and any(cfg.heldout_demos):
         from .validation import build_validation_set
-        vset = build_validation_set(cfg.original_files, cfg.heldout_demos, cfg.pair_index if cfg.pair_index else None,
+        vset = build_validation_set(cfg.original_files, cfg.heldout_demos, cfg.validation_pairs or cfg.pair_index,
                                     {s: ds.lang_table[i].numpy() for i, s in enumerate(ds.instructions)}
                                     if embeddings is None else embeddings, cfg.policy.horizon,
                                     train_demos=[list(n) for n in cfg.original_demos] if cfg.original_demos else None)
