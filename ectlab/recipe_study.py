@@ -7,7 +7,7 @@ interval) broken by branch accuracy (ECT), then held-out chunk error.**  Swap an
 episodes are never loaded here.
 
 A *recipe* is ``{"policy": {PolicyConfig overrides}, "train": {TrainConfig overrides},
-"data": "default" | "dart"}``.  ``data: dart`` trains on DART demonstrations
+"data": "default" | "dart", "steps_factor": k (optional, updates x k)}``.  ``data: dart`` trains on DART demonstrations
 (:func:`ectlab.expert.dart_perturb`, ``DART_NOISE``) and their counterparts, generated
 by :func:`build_data` with the default config's seeds and sizes.
 
@@ -42,6 +42,10 @@ RECIPES: dict[str, dict] = {
     "dart": {"policy": {}, "train": {}, "data": "dart"},
     "dart_gripper_wristdrop": {"policy": {"proprio_features": GRIPPER}, "train": {"wrist_dropout": 0.5},
                                "data": "dart"},
+    # ECT at matched epochs per branch instead of matched steps: the ECT pool holds about
+    # 3x the originals' timesteps (Spatial 4 branches, Goal 2), so 3x the updates
+    "gripper_wristdrop_3x": {"policy": {"proprio_features": GRIPPER}, "train": {"wrist_dropout": 0.5},
+                             "data": "default", "steps_factor": 3},
 }
 
 
@@ -115,7 +119,7 @@ def run_one(recipe: str, method: str = "standard", arch: str = "prefix", seed: i
     if rec["data"] != "default" and not os.path.exists(f"{root}/subsets/subsets.json"):
         build_data(rec["data"], out, config_path)
     tr = cfg["training"]
-    steps = int(steps or tr["steps"])
+    steps = int(steps or tr["steps"]) * int(rec.get("steps_factor", 1))
     run_dir = Path(out) / recipe / f"{arch}_{method}_seed{seed}"
     tcfg = grid_train_config(
         arch=arch, method=method, scale=100, seed=seed, demo_files=_task_files(cfg, root),

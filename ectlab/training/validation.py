@@ -63,7 +63,7 @@ class ValidationSet:
     dataset: DemoDataset
     n_originals: int                 # demos [0, n_originals) of ``dataset`` are held-out originals
     families: list[Family]
-    probe_train: DemoDataset | None  # training demos (first frames) for the vision probe
+    probe_train: "FirstFrames | None"  # first frames of the training demos for the vision probe
 
 
 def _pairs(pair_index: str | None):
@@ -120,8 +120,39 @@ def build_validation_set(original_files: Sequence[str], heldout: Sequence[Sequen
     probe = None
     if train_demos is not None:
         tf, tn, _ = _with_counterparts(original_files, train_demos, pairs)
-        probe = DemoDataset(tf, tn, horizon=horizon, embeddings=embeddings)
+        probe = first_frames(tf, tn)
     return ValidationSet(ds, n_orig, fams, probe)
+
+
+@dataclass
+class FirstFrames:
+    """The t = 0 agent-view frames (n, H, W, 3) uint8 of some demos, their tasks and
+    flattened initial layouts (None where a demo has no ``layout``)."""
+
+    agentview: torch.Tensor
+    tasks: list[str]
+    layouts: list[np.ndarray | None]
+
+
+def first_frames(files: Sequence[str], names: Sequence[Sequence[str]]) -> FirstFrames:
+    """Read only what the vision probe needs: frame 0 and the layout of every named demo."""
+    imgs, tasks, lays = [], [], []
+    for f, ns in zip(files, names):
+        with h5py.File(f, "r") as h:
+            for n in ns:
+                g = h["data"][n]
+                imgs.append(np.asarray(g["obs"][CAMERA_KEYS[0]][0]))
+                t = g.attrs.get("task", h.attrs.get("task", ""))
+                tasks.append(t.decode() if isinstance(t, bytes) else str(t))
+                lays.append(_parse_layout(g.attrs.get("layout")))
+    return FirstFrames(torch.from_numpy(np.stack(imgs)), tasks, lays)
+
+
+def _parse_layout(lay) -> np.ndarray | None:
+    if lay is None:
+        return None
+    lay = json.loads(lay.decode() if isinstance(lay, bytes) else lay)
+    return np.array([lay[k][:2] for k in sorted(lay)], dtype=np.float64).reshape(-1)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -141,18 +172,14 @@ def _layout_xy(ds: DemoDataset, demo: int) -> tuple[str, np.ndarray] | None:
     """(task, flattened planar positions of the demo's initial layout), None without one."""
     d = ds.demos[demo]
     with h5py.File(d.file, "r") as f:
-        lay = f["data"][d.name].attrs.get("layout")
-    if lay is None:
-        return None
-    lay = json.loads(lay.decode() if isinstance(lay, bytes) else lay)
-    keys = sorted(lay)
-    return d.task, np.array([lay[k][:2] for k in keys], dtype=np.float64).reshape(-1)
+        lay = _parse_layout(f["data"][d.name].attrs.get("layout"))
+    return None if lay is None else (d.task, lay)
 
 
 @torch.no_grad()
-def _agent_tokens(policy, ds: DemoDataset, rows: np.ndarray) -> np.ndarray:
-    imgs = ds.agentview.index_select(0, torch.as_tensor(rows, dtype=torch.long)).to(policy.device)
-    return policy.tokenizer.vision(imgs).flatten(1).cpu().double().numpy()       # (n, G*G*D)
+def _agent_tokens(policy, images: torch.Tensor) -> np.ndarray:
+    """Agent-view images (n, H, W, 3) uint8 -> the encoder's tokens, flattened (n, G*G*D)."""
+    return policy.tokenizer.vision(images.to(policy.device)).flatten(1).cpu().double().numpy()
 
 
 def _ridge_fit_predict(x: np.ndarray, y: np.ndarray, xt: np.ndarray, lam: float) -> np.ndarray:
@@ -226,22 +253,24 @@ def validate(policy, vs: ValidationSet, seed: int = 0, probe_times: Sequence[int
 
 def _vision_probe(policy, vs: ValidationSet) -> float | None:
     pt, ds = vs.probe_train, vs.dataset
-    tr = [(i, _layout_xy(pt, i)) for i in range(pt.num_demos)]
-    tr = [(i, lay) for i, lay in tr if lay is not None]
+    tr = [j for j, lay in enumerate(pt.layouts) if lay is not None]
     te = [(m, _layout_xy(ds, m)) for fam in vs.families for m in fam.members]
     te = [(m, lay) for m, lay in te if lay is not None]
     if not tr or not te:
         return None
-    x_tr = _agent_tokens(policy, pt, np.array([pt.example_index(i, 0) for i, _ in tr]))
-    x_te = _agent_tokens(policy, ds, np.array([ds.example_index(m, 0) for m, _ in te]))
+    x_tr = _agent_tokens(policy, pt.agentview[tr])
+    rows = torch.as_tensor([ds.example_index(m, 0) for m, _ in te], dtype=torch.long)
+    x_te = _agent_tokens(policy, ds.agentview.index_select(0, rows))
     errs = []
     for task in sorted({lay[0] for _, lay in te}):
-        itr = [j for j, (_, lay) in enumerate(tr) if lay[0] == task]
-        ite = [j for j, (_, lay) in enumerate(te) if lay[0] == task]
+        itr = [i for i, j in enumerate(tr) if pt.tasks[j] == task]
+        ite = [i for i, (_, lay) in enumerate(te) if lay[0] == task]
         if len(itr) < 3:
             continue
-        y_tr = np.stack([tr[j][1][1] for j in itr])
-        y_te = np.stack([te[j][1][1] for j in ite])
+        y_tr = np.stack([pt.layouts[tr[i]] for i in itr])
+        y_te = np.stack([te[i][1][1] for i in ite])
+        if y_tr.shape[1] != y_te.shape[1]:
+            continue
         pred = _ridge_fit_predict(x_tr[itr], y_tr, x_te[ite], RIDGE_LAMBDA)
         errs.append(np.linalg.norm((pred - y_te).reshape(len(ite), -1, 2), axis=-1).reshape(-1))
     return float(100 * np.concatenate(errs).mean()) if errs else None
