@@ -52,6 +52,10 @@ def main(argv=None) -> int:
     one.add_argument("--config", default=None)
     rv = sub.add_parser("revalidate", help="recompute the validation of finished runs")
     rv.add_argument("--out", default="results/recipe_study")
+    ne = sub.add_parser("n_exec", help="re-score finished runs' ID success with another n_exec (inference setting)")
+    ne.add_argument("--out", default="results/recipe_study")
+    ne.add_argument("--n-exec", type=int, required=True)
+    ne.add_argument("--recipes", nargs="*", default=None)
     t = sub.add_parser("table")
     t.add_argument("--out", default="results/recipe_study")
     t.add_argument("--md", default="docs/recipe_study.md")
@@ -63,6 +67,18 @@ def main(argv=None) -> int:
     if a.cmd == "revalidate":
         from ectlab.recipe_study import revalidate
         print(revalidate(a.out), "runs revalidated")
+        return 0
+    if a.cmd == "n_exec":
+        import json
+        from ectlab.recipe_study import _cfg, eval_id
+        cfg = _cfg(None)
+        for p in sorted(Path(a.out).glob("*/*/result.json")):
+            res = json.loads(p.read_text())
+            if a.recipes and res["recipe"] not in a.recipes:
+                continue
+            res[f"id_nexec{a.n_exec}"] = eval_id(p.parent / "policy.pt", cfg, n_exec=a.n_exec)
+            p.write_text(json.dumps(res, indent=1, sort_keys=True) + "\n")
+            print(res["recipe"], res["method"], {k: v["successes"] for k, v in res[f"id_nexec{a.n_exec}"].items()})
         return 0
     if a.cmd == "table":
         df = study_table(load_results(a.out))

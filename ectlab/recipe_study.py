@@ -131,23 +131,7 @@ def run_one(recipe: str, method: str = "standard", arch: str = "prefix", seed: i
     c0 = time.process_time()
     summary = train(tcfg, run_dir)
     cpu_train = time.process_time() - c0
-    ev = cfg["eval"]
-    torch.set_num_threads(1)
-    policy = load_policy(run_dir / "policy.pt")
-    adapter = FlowPolicyAdapter(policy, embeddings=load_embeddings("results/language/embeddings.npz"), seed=cfg["seed"])
-    id_success = {}
-    for suite in eval_suites or cfg["suites"]:
-        eps = load_episodes(f"results/episodes/{suite}/id.hdf5")
-        recs = evaluate(adapter, eps, RolloutConfig(horizon=ev["horizon"], n_exec=ev["n_exec"],
-                                                     settle_steps=ev["settle_steps"], n_envs=ev["n_envs"],
-                                                     terminate_on_success=ev["terminate_on_success"],
-                                                     torch_threads=1),
-                        model_info={"recipe": recipe})
-        per_task: dict[str, list[int]] = {}
-        for r in recs:
-            per_task.setdefault(r["task"], []).append(int(bool(r["success"])))
-        id_success[suite] = {"n": len(recs), "successes": int(sum(r["success"] for r in recs)),
-                             "per_task": {t: [sum(v), len(v)] for t, v in sorted(per_task.items())}}
+    id_success = eval_id(run_dir / "policy.pt", cfg, eval_suites)
     result = {"recipe": recipe, "spec": rec, "method": method, "arch": arch, "seed": seed, "steps": steps,
               "cpu_minutes_train": round(cpu_train / 60, 2), "ms_per_step": round(summary["ms_per_step"], 1),
               "n_examples": summary["n_examples"], "n_original_demos": summary["n_original_demos"],
@@ -179,6 +163,32 @@ def revalidate(out: str = "results/recipe_study") -> int:
         p.write_text(json.dumps(res, indent=1, sort_keys=True) + "\n")
         n += 1
     return n
+
+
+def eval_id(policy_path, cfg: dict, suites: Sequence[str] | None = None, n_exec: int | None = None) -> dict:
+    """ID successes per suite of one checkpoint on the stored ``id`` episodes (only those)."""
+    import torch
+    from .eval.cells import load_episodes
+    from .eval.rollout import FlowPolicyAdapter, RolloutConfig, evaluate
+    from .language import load_embeddings
+    from .training.train import load_policy
+    ev = cfg["eval"]
+    torch.set_num_threads(1)
+    adapter = FlowPolicyAdapter(load_policy(policy_path), embeddings=load_embeddings("results/language/embeddings.npz"),
+                                seed=cfg["seed"])
+    out = {}
+    for suite in suites or cfg["suites"]:
+        eps = load_episodes(f"results/episodes/{suite}/id.hdf5")
+        recs = evaluate(adapter, eps, RolloutConfig(horizon=ev["horizon"], n_exec=int(n_exec or ev["n_exec"]),
+                                                     settle_steps=ev["settle_steps"], n_envs=ev["n_envs"],
+                                                     terminate_on_success=ev["terminate_on_success"],
+                                                     torch_threads=1))
+        per_task: dict[str, list[int]] = {}
+        for r in recs:
+            per_task.setdefault(r["task"], []).append(int(bool(r["success"])))
+        out[suite] = {"n": len(recs), "successes": int(sum(r["success"] for r in recs)),
+                      "per_task": {t: [sum(v), len(v)] for t, v in sorted(per_task.items())}}
+    return out
 
 
 def load_results(out: str = "results/recipe_study") -> list[dict]:

@@ -16,9 +16,10 @@ SNAKEMAKE = shutil.which("snakemake", path=str(Path(sys.executable).parent))
 pytestmark = pytest.mark.skipif(SNAKEMAKE is None, reason="snakemake not installed next to the interpreter")
 
 
-def _run(cwd, *args, timeout=1800):
+def _run(cwd, *args, timeout=1800, env_extra=None):
     env = dict(os.environ)
     env.pop("MUJOCO_GL", None)
+    env.update(env_extra or {})
     return subprocess.run([SNAKEMAKE, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
 
 
@@ -40,10 +41,11 @@ def test_every_output_exists(smoke_run):
               "figures/conditional_support.png", "figures/counterpart_filmstrip.png",
               "language/embeddings.npz", "subsets/subsets.json", "figures/training_curves.png",
               "tables/oracle_check.csv", "tables/oracle_check.md",
-              "tables/behaviour_labels.csv", "tables/behaviour_labels.md"]:
+              "tables/behaviour_labels.csv", "tables/behaviour_labels.md", "tables/validation.csv",
+              "tables/validation.md", "figures/validation.png", "eval/replay/spatial.parquet"]:
         assert (r / p).is_file(), p
     stats = pd.read_csv(r / "tables/demo_stats.csv")
-    assert len(stats) == 4 and (stats.successes == 2).all()
+    assert len(stats) == 4 and (stats.successes == 3).all()      # 2 trained on + 1 held out
     models = sorted(str(p.relative_to(r / "models")) for p in (r / "models").rglob("policy.pt"))
     assert models == ["cross/standard/s100/seed0/policy.pt", "prefix/ect_data/s100/seed0/policy.pt",
                       "prefix/ect_loss/s100/seed0/policy.pt", "prefix/standard/s100/seed0/policy.pt",
@@ -55,6 +57,10 @@ def test_every_output_exists(smoke_run):
             sem = rec.set_index("cell")
             assert sem.loc["sem", "instruction"] != sem.loc["id", "instruction"]    # delivered paraphrase
             assert sem.loc["swap", "instruction"] == sem.loc["id", "instruction"]
+    val = pd.read_csv(r / "tables/validation.csv")
+    assert len(val) == len(models) and val["heldout_loss"].notna().all()
+    five = pd.read_csv(r / "tables/five_cell.csv")
+    assert "replay" in set(five["method"])
     labels = pd.read_csv(r / "tables/behaviour_labels.csv")
     assert set(labels.label) == {"correct", "source_retrieval", "other_task_retrieval", "collapse"}
     shares = labels.groupby(["suite", "arch", "method", "scale", "cell"]).share.sum()
@@ -80,3 +86,23 @@ def test_changed_param_reruns_only_downstream(smoke_run, tmp_path):
     assert res.returncode == 0
     assert "rule train:" in out and "rule evaluate:" in out
     assert "rule demos:" not in out and "rule counterparts:" not in out and "rule eval_episodes:" not in out
+
+
+def test_library_edit_reruns_exactly_the_jobs_that_import_it(smoke_run, tmp_path):
+    """Rules carry a digest of the ectlab modules their scripts import: with the package
+    copied beside the workflow (and first on PYTHONPATH), an unchanged copy plans nothing;
+    editing the replay module plans the replay evaluation and the tables that read it,
+    and no training, rollouts of trained models or data stages."""
+    lib = tmp_path / "lib"
+    shutil.copytree(REPO / "ectlab", lib / "ectlab", ignore=shutil.ignore_patterns("__pycache__"))
+    env = {"PYTHONPATH": str(lib)}
+    res = _run(smoke_run, "-n", "all", "--configfile", "config/smoke.yaml", env_extra=env)
+    assert "Nothing to be done" in res.stdout + res.stderr, res.stdout[-3000:]
+    f = lib / "ectlab" / "eval" / "replay.py"
+    f.write_text(f.read_text() + "\n# an edit\n")
+    res = _run(smoke_run, "-n", "all", "--configfile", "config/smoke.yaml", env_extra=env)
+    out = res.stdout + res.stderr
+    assert res.returncode == 0, out[-3000:]
+    assert "rule evaluate_replay:" in out and "paper_table_five_cell" in out
+    for rule in ("train", "evaluate", "demos", "counterparts", "eval_episodes", "labels"):
+        assert f"rule {rule}:" not in out, rule

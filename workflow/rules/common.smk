@@ -1,8 +1,15 @@
 # Shared helpers for all rule files.  `config` has been validated and has its
 # defaults filled by the Snakefile before this file is included.
 
+from ectlab.code_digest import script_digest as _script_digest
 from ectlab.seeding import derive_seed
 from ectlab.tasks.suites import task_names
+
+
+def code(script):
+    """Digest of the ectlab modules `script` (under workflow/scripts/) imports, passed as
+    `params: code=...` so that an edit to library code reruns exactly the jobs it affects."""
+    return _script_digest(os.path.join(workflow.basedir, "workflow", "scripts", script))
 
 SUITES = list(config["suites"])
 

@@ -35,6 +35,7 @@ rule counterparts:
         mem_mb=2000,
         runtime=120,
     params:
+        code=code("build_counterparts.py"),
         transforms=lambda wc: counterpart_transforms(wc.suite),
         center=list(config["counterparts"]["center"]),
         max_sources=config["counterparts"]["max_sources_per_task"],
@@ -55,6 +56,8 @@ rule pair_index:
         "results/counterparts/pair_index.csv",
     log:
         "results/logs/pair_index.log",
+    params:
+        code=code("pair_index.py"),
     script:
         "../scripts/pair_index.py"
 
@@ -68,6 +71,8 @@ rule counterpart_yield:
         md="results/tables/counterpart_yield.md",
     log:
         "results/logs/counterpart_yield.log",
+    params:
+        code=code("counterpart_yield.py"),
     script:
         "../scripts/counterpart_yield.py"
 
@@ -80,6 +85,8 @@ rule conditional_support_figure:
         "results/figures/conditional_support.png",
     log:
         "results/logs/conditional_support_figure.log",
+    params:
+        code=code("conditional_support_figure.py"),
     script:
         "../scripts/conditional_support_figure.py"
 
@@ -95,6 +102,8 @@ rule counterpart_filmstrip:
         "results/logs/counterpart_filmstrip.log",
     resources:
         mem_mb=2000,
+    params:
+        code=code("counterpart_filmstrip.py"),
     script:
         "../scripts/counterpart_filmstrip.py"
 

@@ -15,6 +15,7 @@ rule demos:
         mem_mb=2000,
         runtime=60,
     params:
+        code=code("generate_demos.py"),
         suite=lambda wc: wc.suite,
         task=lambda wc: wc.task,
         n_per_task=config["demos"]["n_per_task"],
@@ -39,6 +40,8 @@ rule demo_stats:
         md="results/tables/demo_stats.md",
     log:
         "results/logs/demo_stats.log",
+    params:
+        code=code("demo_stats.py"),
     script:
         "../scripts/demo_stats.py"
 
@@ -53,6 +56,8 @@ rule scenes_figure:
         "results/logs/scenes_figure.log",
     resources:
         mem_mb=2000,
+    params:
+        code=code("scenes_figure.py"),
     script:
         "../scripts/scenes_figure.py"
 

@@ -40,6 +40,7 @@ rule eval_episodes:
         mem_mb=1500,
         runtime=30,
     params:
+        code=code("eval_episodes.py"),
         suite=lambda wc: wc.suite,
         cell=lambda wc: wc.cell,
         tasks=lambda wc: task_ids(wc.suite),
@@ -66,6 +67,8 @@ rule oracle_suite:
     resources:
         mem_mb=1500,
         runtime=60,
+    params:
+        code=code("oracle_suite.py"),
     script:
         "../scripts/oracle_suite.py"
 
@@ -79,6 +82,8 @@ rule oracle_check:
         md="results/tables/oracle_check.md",
     log:
         "results/logs/oracle_check.log",
+    params:
+        code=code("oracle_check.py"),
     script:
         "../scripts/oracle_check.py"
 
@@ -105,6 +110,7 @@ rule evaluate:
         mem_mb=EVAL["mem_mb"],
         runtime=120,
     params:
+        code=code("evaluate_model.py"),
         model_info=lambda wc: {"arch": wc.arch, "method": wc.method, "scale": int(wc.scale), "seed": int(wc.seed)},
         n_envs=EVAL["n_envs"],
         n_exec=EVAL["n_exec"],
@@ -136,6 +142,7 @@ rule evaluate_replay:
         mem_mb=EVAL["mem_mb"],
         runtime=60,
     params:
+        code=code("evaluate_replay.py"),
         n_envs=EVAL["n_envs"],
         n_exec=EVAL["n_exec"],
         settle_steps=EVAL["settle_steps"],
@@ -184,6 +191,7 @@ rule labels:
         mem_mb=2000,
         runtime=30,
     params:
+        code=code("label_rollouts.py"),
         max_per_task=config["training"]["demos_per_task"],
         metric="euclid",
     script:
@@ -199,6 +207,8 @@ rule label_table:
         md="results/tables/behaviour_labels.md",
     log:
         "results/logs/label_table.log",
+    params:
+        code=code("label_table.py"),
     script:
         "../scripts/label_table.py"
 
@@ -233,6 +243,7 @@ rule filmstrips:
         mem_mb=EVAL["mem_mb"],
         runtime=30,
     params:
+        code=code("model_filmstrips.py"),
         episode_ids=[0],
         n_frames=8,
         n_exec=EVAL["n_exec"],

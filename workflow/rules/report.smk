@@ -64,6 +64,7 @@ for _table, (_needs, _stats) in PAPER_TABLES.items():
         log:
             f"results/logs/paper/table_{_table}.log",
         params:
+            code=code("paper_table.py"),
             table=_table,
             options=stats_params(_stats),
         script:
@@ -91,6 +92,7 @@ rule paper_table_swap_coverage:
     log:
         "results/logs/paper/table_swap_coverage.log",
     params:
+        code=code("paper_swap_coverage.py"),
         scale=STATS["main_scale"],
         id_quantile=90.0,
     script:
@@ -118,6 +120,7 @@ for _figure, (_needs, _stats) in PAPER_FIGURES.items():
         log:
             f"results/logs/paper/figure_{_figure}.log",
         params:
+            code=code("paper_figure.py"),
             figure=_figure,
             options=stats_params(_stats),
         resources:

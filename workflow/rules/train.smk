@@ -34,6 +34,7 @@ rule embed_instructions:
         mem_mb=2000,
         runtime=10,
     params:
+        code=code("embed_instructions.py"),
         suites=SUITES,
         tasks_per_suite=config["tasks_per_suite"],
     script:
@@ -49,6 +50,7 @@ rule data_subsets:
     log:
         "results/logs/data_subsets.log",
     params:
+        code=code("data_subsets.py"),
         demos_per_task=config["training"]["demos_per_task"],
         heldout_per_task=config["training"]["heldout_per_task"],
         scales=sorted({g["scale"] for g in config["training"]["grid"]} | {100}),
@@ -85,6 +87,7 @@ rule train:
         runtime=config["training"]["runtime"],
         gpu=config["training"]["gpus"],
     params:
+        code=code("train_policy.py"),
         arch=lambda wc: wc.arch,
         method=lambda wc: wc.method,
         scale=lambda wc: int(wc.scale),
@@ -113,6 +116,8 @@ rule training_curves:
         "results/figures/training_curves.png",
     log:
         "results/logs/training_curves.log",
+    params:
+        code=code("training_curves.py"),
     script:
         "../scripts/training_curves.py"
 
@@ -128,6 +133,8 @@ rule validation_table:
         png="results/figures/validation.png",
     log:
         "results/logs/validation_table.log",
+    params:
+        code=code("validation_table.py"),
     script:
         "../scripts/validation_table.py"
 
