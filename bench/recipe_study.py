@@ -94,8 +94,10 @@ def main(argv=None) -> int:
         return 0
     for v in sorted({RECIPES[x]["data"] for x in a.recipes} - {"default"}):
         build_data(v, a.out, a.config)
+    # matched-epoch recipes (steps_factor > 1) concern the enlarged ECT pool only
     todo = [(x, m) for x in a.recipes for m in a.methods
-            if not (Path(a.out) / x / f"{a.arch}_{m}_seed{a.seed}" / "result.json").exists()]
+            if not (m == "standard" and RECIPES[x].get("steps_factor", 1) > 1)
+            and not (Path(a.out) / x / f"{a.arch}_{m}_seed{a.seed}" / "result.json").exists()]
     running: list[tuple[subprocess.Popen, str]] = []
     t0 = time.time()
     while todo or running:

@@ -75,6 +75,10 @@ def results_section(results: str | Path, wall_minutes: float | None = None) -> s
                  + _read(tables / "counterfactual_main.md"))
     parts.append("**All cells** (`results/tables/five_cell.md`; nuisance: sem, obj, env; counterfactual: "
                  "swap, task):\n\n" + _read(tables / "five_cell.md"))
+    if (tables / "validation.md").exists():
+        parts.append("**Offline validation** (`results/tables/validation.md`; final EMA weights on the held-out "
+                     "demos and their counterparts: held-out loss, open-loop chunk error, branch accuracy, "
+                     "image reliance, vision probe in cm):\n\n" + _read(tables / "validation.md"))
     parts.append("**Oracle check** (`results/tables/oracle_check.md`; the instruction-parsing oracle on "
                  "the same stored episodes):\n\n" + _read(tables / "oracle_check.md"))
     if (res / FIGURE).exists():

@@ -42,6 +42,8 @@ RECIPES: dict[str, dict] = {
     "dart": {"policy": {}, "train": {}, "data": "dart"},
     "dart_gripper_wristdrop": {"policy": {"proprio_features": GRIPPER}, "train": {"wrist_dropout": 0.5},
                                "data": "dart"},
+    "gripper_wristdrop90": {"policy": {"proprio_features": GRIPPER}, "train": {"wrist_dropout": 0.9},
+                            "data": "default"},
     # ECT at matched epochs per branch instead of matched steps: the ECT pool holds about
     # 3x the originals' timesteps (Spatial 4 branches, Goal 2), so 3x the updates
     "gripper_wristdrop_3x": {"policy": {"proprio_features": GRIPPER}, "train": {"wrist_dropout": 0.5},
