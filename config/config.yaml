@@ -10,6 +10,7 @@ suites:                  # task suites to run (any of: spatial, object, goal, lo
   - spatial
   - goal
 tasks_per_suite: 2       # use the first N tasks of each suite (1..10)
+suite_tasks: {}          # per-suite counts overriding tasks_per_suite, e.g. {goal: 5}
 
 sim:
   image_size: 64         # square camera resolution in pixels (16..256)

@@ -85,6 +85,12 @@ def _format_error(err: jsonschema.ValidationError) -> str:
     return f"config key {_key_path(path)!r}: {err.message}"
 
 
+def n_tasks(cfg: dict, suite: str) -> int:
+    """How many tasks (the first N of the suite) a run uses for ``suite``:
+    ``suite_tasks[suite]`` if given, else ``tasks_per_suite``."""
+    return int((cfg.get("suite_tasks") or {}).get(suite, cfg["tasks_per_suite"]))
+
+
 def _semantic_checks(cfg: dict) -> list[str]:
     """Cross-field constraints that JSON schema cannot express."""
     problems = []

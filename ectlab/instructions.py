@@ -4,12 +4,14 @@ from __future__ import annotations
 from .tasks.suites import load_suite
 
 
-def training_instructions(suites, tasks_per_suite: int) -> list[str]:
-    """Instructions of the demonstrations (and so of their counterparts)."""
-    return sorted({t.instruction for s in suites for t in load_suite(s)[:tasks_per_suite]})
+def training_instructions(suites, tasks_per_suite) -> list[str]:
+    """Instructions of the demonstrations (and so of their counterparts);
+    ``tasks_per_suite`` is one count for every suite or a {suite: count} mapping."""
+    n = (lambda s: int(tasks_per_suite[s])) if isinstance(tasks_per_suite, dict) else (lambda s: int(tasks_per_suite))
+    return sorted({t.instruction for s in suites for t in load_suite(s)[:n(s)]})
 
 
-def all_instructions(suites, tasks_per_suite: int, episode_files=()) -> list[str]:
+def all_instructions(suites, tasks_per_suite, episode_files=()) -> list[str]:
     """Training instructions plus every text the stored evaluation episodes deliver
     (paraphrases of the ``sem`` cell, new instructions of the ``task`` cell)."""
     texts = set(training_instructions(suites, tasks_per_suite))

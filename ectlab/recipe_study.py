@@ -57,8 +57,9 @@ def _cfg(config_path: str | None):
 
 
 def _task_files(cfg: dict, root: str) -> list[str]:
+    from .config import n_tasks
     from .tasks.suites import task_names
-    return [f"{root}/demos/{s}/{t}.hdf5" for s in cfg["suites"] for t in task_names(s)[: cfg["tasks_per_suite"]]]
+    return [f"{root}/demos/{s}/{t}.hdf5" for s in cfg["suites"] for t in task_names(s)[: n_tasks(cfg, s)]]
 
 
 def data_root(variant: str, out: str, results: str = "results") -> str:

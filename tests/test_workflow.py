@@ -19,7 +19,8 @@ REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = shutil.which("snakemake", path=str(Path(sys.executable).parent))
 RULES = ["demos", "demo_stats", "scenes_figure", "counterparts", "pair_index", "counterpart_yield",
          "conditional_support_figure", "counterpart_filmstrip", "embed_instructions", "data_subsets", "train",
-         "training_curves", "eval_episodes", "oracle_suite", "oracle_check", "evaluate", "labels", "label_table", "all"]
+         "training_curves", "validation_table", "eval_episodes", "oracle_suite", "oracle_check", "evaluate",
+         "evaluate_replay", "labels", "label_table", "all"]
 N_SUITES = 4
 
 pytestmark = pytest.mark.skipif(
@@ -127,3 +128,13 @@ def test_malformed_config_aborts_before_any_job(tmp_path, bad, key):
     out = res.stdout + res.stderr
     assert "Building DAG" not in out
     assert not re.search(r"^rule \w+:", out, re.M)
+
+
+def test_per_suite_task_counts(tmp_path):
+    cfg = tmp_path / "goal5.yaml"
+    cfg.write_text(yaml.safe_dump({"suite_tasks": {"goal": 5}}))
+    res = snakemake("-n", "all", "--configfile", str(cfg))
+    out = res.stdout + res.stderr
+    assert res.returncode == 0, out
+    assert job_counts(out)["demos"] == 2 + 5
+    assert "results/demos/goal/goal_04.hdf5" in out and "results/demos/spatial/spatial_02.hdf5" not in out

@@ -2,6 +2,7 @@
 # defaults filled by the Snakefile before this file is included.
 
 from ectlab.code_digest import script_digest as _script_digest
+from ectlab.config import n_tasks
 from ectlab.seeding import derive_seed
 from ectlab.tasks.suites import task_names
 
@@ -20,8 +21,8 @@ wildcard_constraints:
 
 
 def task_ids(suite):
-    """Task names used for `suite`: the first `tasks_per_suite` of the suite."""
-    return list(task_names(suite)[: config["tasks_per_suite"]])
+    """Task names used for `suite`: the first `suite_tasks[suite]` (else `tasks_per_suite`)."""
+    return list(task_names(suite)[: n_tasks(config, suite)])
 
 
 def suite_tasks():

@@ -36,7 +36,7 @@ rule embed_instructions:
     params:
         code=code("embed_instructions.py"),
         suites=SUITES,
-        tasks_per_suite=config["tasks_per_suite"],
+        tasks_per_suite={s: n_tasks(config, s) for s in SUITES},
     script:
         "../scripts/embed_instructions.py"
 
