@@ -24,13 +24,11 @@ MODEL_INFO = {"arch": "replay", "method": "replay", "scale": 100, "seed": 0}
 
 
 def layout_distance(a: Mapping[str, Sequence[float]], b: Mapping[str, Sequence[float]]) -> float:
-    """Mean planar (x, y) distance in metres over the names two layouts share; inf if none."""
-    names = sorted(set(a) & set(b))
-    if not names:
-        return math.inf
-    pa = np.array([[float(a[n][0]), float(a[n][1])] for n in names])
-    pb = np.array([[float(b[n][0]), float(b[n][1])] for n in names])
-    return float(np.mean(np.linalg.norm(pa - pb, axis=1)))
+    """Mean planar (x, y) distance in metres over the names two layouts share; inf if none
+    (:func:`ectlab.paper_tables.layout_distance`, which gives NaN there)."""
+    from ..paper_tables import layout_distance as mean_planar_distance
+    d = mean_planar_distance(a, b)
+    return math.inf if math.isnan(d) else d
 
 
 def scene_layout(scene_json: str) -> dict[str, list[float]]:
