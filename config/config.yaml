@@ -69,9 +69,14 @@ training:                # the flow-matching policies (paper Sec. 5.1, App. A, G
   warmup_steps: 300      # warm-up updates
   ema_decay: 0.99        # EMA of the weights, used for evaluation (0 disables)
   validate_every: 1000   # validate the EMA weights on the held-out split every N updates (and at the end)
-  recipe:                # the training recipe every grid job shares (docs/recipe_study.md)
-    policy: {}           # PolicyConfig overrides, e.g. proprio_features, vision_coords
-    train: {}            # TrainConfig overrides, e.g. wrist_dropout, color_jitter
+  recipe:                # the training recipe every grid job shares, chosen by the recipe study
+                         # (docs/recipe_study.md) on ID success and offline probes only
+    policy:              # PolicyConfig overrides (also: vision_coords, d_model, ...)
+      proprio_features: [gripper_qpos]   # proprio = gripper opening only: absolute EEF pose and joints
+                                         # let ECT policies tell mirrored branches apart without the image
+    train:               # TrainConfig overrides (also: color_jitter, shift_pad, ...)
+      wrist_dropout: 0.5 # blank the wrist image of half the training examples, so the agent view must
+                         # carry the branch choice (ECT data ID 26/40 vs 15/40 without; Standard 32/40)
   horizon: 16            # action-chunk length H
   checkpoint_every: 1000 # resume point interval
   device: auto           # auto = CUDA when available
