@@ -144,10 +144,12 @@ def run_one(recipe: str, method: str = "standard", arch: str = "prefix", seed: i
     return result
 
 
-def revalidate(out: str = "results/recipe_study") -> int:
-    """Recompute the validation of every finished run from its ``policy.pt`` with the
-    current validation code and its data variant's pair index (also for Standard runs);
-    update ``result.json``.  Returns the number of runs updated."""
+def revalidate(out: str = "results/recipe_study", missing_only: bool = True) -> int:
+    """Recompute the validation of finished runs from their ``policy.pt`` with the
+    current validation code and their data variant's pair index (also for Standard runs);
+    update ``result.json``.  ``missing_only``: only runs without a branch accuracy (those
+    trained before Standard jobs were validated on counterpart families).  Returns the
+    number of runs updated."""
     import torch
     from .language import load_embeddings
     from .training.config import TrainConfig
@@ -158,6 +160,8 @@ def revalidate(out: str = "results/recipe_study") -> int:
     n = 0
     for p in sorted(Path(out).glob("*/*/result.json")):
         res = json.loads(p.read_text())
+        if missing_only and (res.get("validation") or {}).get("branch_acc") is not None:
+            continue
         cfg = TrainConfig.from_dict(json.loads((p.parent / "config.json").read_text()))
         root = data_root(RECIPES[res["recipe"]]["data"], out)
         vs = build_validation_set(cfg.original_files, cfg.heldout_demos, f"{root}/counterparts/pair_index.csv", emb,
