@@ -265,3 +265,23 @@ def test_standard_models_are_validated_on_counterpart_families(data, tmp_path):
     assert s["n_counterpart_demos"] == 0                      # trained on originals only ...
     assert s["validation"]["n_families"] == 2                 # ... validated on the held-out families
     assert 0.0 <= s["validation"]["branch_acc"] <= 1.0
+
+
+def test_recipe_registry_and_study_table():
+    from ectlab.config import validate_config
+    from ectlab.recipe_study import RECIPES, study_table
+    for name, r in RECIPES.items():             # every recipe is a valid config recipe
+        pol = {k: list(v) if isinstance(v, tuple) else v for k, v in r["policy"].items()}
+        validate_config({"training": {"recipe": {"policy": pol, "train": r["train"]}}})
+        assert r["data"] in ("default", "dart"), name
+    # the adopted default is the recipe study's winner
+    assert validate_config({})["training"]["recipe"] == {
+        "policy": {"proprio_features": ["gripper_qpos"]}, "train": {"wrist_dropout": 0.5}}
+    res = [{"recipe": "a", "arch": "prefix", "method": "standard", "seed": 0, "steps": 10, "cpu_minutes_train": 1.0,
+            "id": {"spatial": {"n": 10, "successes": 7}, "goal": {"n": 10, "successes": 9}},
+            "validation": {"branch_acc": 0.5}},
+           {"recipe": "b", "arch": "prefix", "method": "standard", "seed": 0, "steps": 10, "cpu_minutes_train": 1.0,
+            "id": {"spatial": {"n": 10, "successes": 10}, "goal": {"n": 10, "successes": 10}}, "validation": None}]
+    df = study_table(res)
+    assert list(df["recipe"]) == ["b", "a"] and list(df["id_pooled"]) == [1.0, 0.8]
+    assert df.loc[1, "id_spatial"] == "7/10" and df.loc[1, "id_ci"] == "[0.58, 0.92]"
