@@ -1,7 +1,7 @@
 # ectlab default configuration -- sized so that `snakemake -j2 all` runs the whole study
-# (13 policies, six cells, every table and figure) on 2 CPU cores in under an hour:
-# the Spatial and Goal suites (the paper's two core suites), two tasks each, 20 demos per
-# task.  config/paper.yaml holds the paper's scale (four suites x ten tasks, 50 demos).
+# (13 policies, six cells, every table and figure) on 2 CPU cores in about 80 minutes:
+# the Spatial (two tasks) and Goal (five tasks) suites, the paper's two core suites, 20
+# trained demos per task.  config/paper.yaml holds the paper's scale (four suites x ten tasks, 50 demos).
 # Schema (types, ranges, defaults): ectlab/schemas/config.schema.json
 # Check a file with:  python -m ectlab.config check config/config.yaml
 
@@ -9,8 +9,10 @@ seed: 0                  # master seed; every random draw in the pipeline derive
 suites:                  # task suites to run (any of: spatial, object, goal, long)
   - spatial
   - goal
-tasks_per_suite: 2       # use the first N tasks of each suite (1..10)
-suite_tasks: {}          # per-suite counts overriding tasks_per_suite, e.g. {goal: 5}
+tasks_per_suite:         # the first N tasks of each suite (1..10; one count for all suites, or per suite)
+  spatial: 2
+  goal: 5                # five Goal tasks, so that the Task cell's new instructions recombine
+                         # trained objects (bowl, mug, cube, can) and destinations (plate, basket)
 
 sim:
   image_size: 64         # square camera resolution in pixels (16..256)

@@ -74,6 +74,14 @@ def _fill_defaults(instance: Any, schema: dict) -> None:
 
 def _format_error(err: jsonschema.ValidationError) -> str:
     path = list(err.absolute_path)
+    if err.validator == "anyOf" and err.context:
+        # report the alternative whose type the value has (its range or key error);
+        # if it has none of the allowed types, name them all
+        typed = [e for e in err.context if e.validator != "type"]
+        if typed:
+            return _format_error(jsonschema.exceptions.best_match(typed))
+        types = " or ".join(repr(e.validator_value) for e in err.context)
+        return f"config key {_key_path(path)!r}: {err.instance!r} is not of type {types}"
     if err.validator == "additionalProperties" and isinstance(err.instance, dict):
         allowed = sorted(err.schema.get("properties", {}))
         unknown = sorted(set(err.instance) - set(allowed))
@@ -87,8 +95,13 @@ def _format_error(err: jsonschema.ValidationError) -> str:
 
 def n_tasks(cfg: dict, suite: str) -> int:
     """How many tasks (the first N of the suite) a run uses for ``suite``:
-    ``suite_tasks[suite]`` if given, else ``tasks_per_suite``."""
-    return int((cfg.get("suite_tasks") or {}).get(suite, cfg["tasks_per_suite"]))
+    ``tasks_per_suite`` if it is one count, else its entry for ``suite``."""
+    n = cfg["tasks_per_suite"]
+    if isinstance(n, dict):
+        if suite not in n:
+            raise ConfigError(f"config key 'tasks_per_suite': no count for suite {suite!r} (has: {', '.join(n)})")
+        return int(n[suite])
+    return int(n)
 
 
 def _semantic_checks(cfg: dict) -> list[str]:
@@ -101,6 +114,14 @@ def _semantic_checks(cfg: dict) -> list[str]:
             f"config key 'sim.physics_dt': {sim['physics_dt']} does not divide the "
             f"control period 1/{sim['control_hz']} s into a whole number of physics steps"
         )
+    per_suite = cfg["tasks_per_suite"]
+    if isinstance(per_suite, dict):
+        missing = [s for s in cfg["suites"] if s not in per_suite]
+        if missing:
+            problems.append(
+                f"config key 'tasks_per_suite': no count for suite(s) {', '.join(missing)} "
+                f"(give one count for all suites, or one per configured suite)"
+            )
     tr = cfg["training"]
     if cfg["demos"]["n_per_task"] <= int(tr["heldout_per_task"]):
         problems.append(

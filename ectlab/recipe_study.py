@@ -39,6 +39,8 @@ RECIPES: dict[str, dict] = {
                                 "train": {"wrist_dropout": 0.5, "color_jitter": 0.2}, "data": "default"},
     "gripper_coords": {"policy": {"proprio_features": GRIPPER, "vision_coords": True}, "train": {},
                        "data": "default"},
+    "gripper_wristdrop_coords": {"policy": {"proprio_features": GRIPPER, "vision_coords": True},
+                                 "train": {"wrist_dropout": 0.5}, "data": "default"},
     "dart": {"policy": {}, "train": {}, "data": "dart"},
     "dart_gripper_wristdrop": {"policy": {"proprio_features": GRIPPER}, "train": {"wrist_dropout": 0.5},
                                "data": "dart"},
@@ -51,9 +53,17 @@ RECIPES: dict[str, dict] = {
 }
 
 
+# The study's fixed task set: the first two tasks of each default suite, as when its
+# protocol was fixed (the default run has since moved Goal to five tasks); the data stay
+# the workflow's, so the study's demos, subsets and stored episodes are unchanged.
+PROTOCOL = {"tasks_per_suite": 2}
+
+
 def _cfg(config_path: str | None):
     from .config import load_config
-    return load_config(config_path or "config/config.yaml")
+    cfg = load_config(config_path or "config/config.yaml")
+    cfg.update(PROTOCOL)
+    return cfg
 
 
 def _task_files(cfg: dict, root: str) -> list[str]:

@@ -32,7 +32,7 @@ def test_shipped_configs_validate(name):
 
 def test_default_values(default_cfg):
     assert default_cfg["suites"] == ["spatial", "goal"]
-    assert default_cfg["tasks_per_suite"] == 2
+    assert default_cfg["tasks_per_suite"] == {"spatial": 2, "goal": 5}
     assert default_cfg["demos"]["n_per_task"] == 24
     assert default_cfg["training"]["heldout_per_task"] == 4
     assert default_cfg["sim"]["image_size"] == 64
@@ -65,7 +65,7 @@ def test_defaults_filled():
     assert cfg["training"]["steps"] == 5000 and cfg["counterparts"]["center"] == [0.0, 0.0]
     assert cfg["seed"] == 0
     assert cfg["suites"] == ["spatial", "goal"]
-    assert cfg["tasks_per_suite"] == 2
+    assert cfg["tasks_per_suite"] == {"spatial": 2, "goal": 5}
 
 
 def test_validate_does_not_mutate_input():
@@ -105,7 +105,9 @@ def _set(cfg: dict, dotted: str, value) -> dict:
     "key, value, expected",
     [
         # wrong type
-        ("tasks_per_suite", "ten", "config key 'tasks_per_suite': 'ten' is not of type 'integer'"),
+        ("tasks_per_suite", "ten", "config key 'tasks_per_suite': 'ten' is not of type 'integer' or 'object'"),
+        ("tasks_per_suite", {"goal": 11}, "config key 'tasks_per_suite.goal': 11 is greater than the maximum of 10"),
+        ("tasks_per_suite", {"gaol": 2}, "config key 'tasks_per_suite.gaol': unknown key"),
         ("seed", 1.5, "config key 'seed'"),
         ("sim.image_size", True, "config key 'sim.image_size'"),
         ("sim.physics_dt", "2e-3", "config key 'sim.physics_dt'"),
@@ -224,3 +226,12 @@ def test_recipe_keys_are_validated():
     cfg = validate_config({"training": {"recipe": {"policy": {"proprio_features": ["gripper_qpos"]},
                                                    "train": {"wrist_dropout": 0.5}}}})
     assert cfg["training"]["recipe"]["train"]["wrist_dropout"] == 0.5
+
+
+def test_per_suite_task_counts_name_every_suite():
+    from ectlab.config import n_tasks
+    cfg = validate_config({"suites": ["spatial", "goal"], "tasks_per_suite": {"spatial": 3, "goal": 7}})
+    assert (n_tasks(cfg, "spatial"), n_tasks(cfg, "goal")) == (3, 7)
+    assert n_tasks(validate_config({"tasks_per_suite": 4}), "goal") == 4
+    with pytest.raises(ConfigError, match=r"config key 'tasks_per_suite': no count for suite\(s\) object"):
+        validate_config({"suites": ["spatial", "object"], "tasks_per_suite": {"spatial": 2}})

@@ -67,22 +67,22 @@ def job_counts(output: str) -> dict[str, int]:
 
 
 @pytest.mark.parametrize(
-    "args, n_suites, tasks_per_suite",
+    "args, n_tasks",
     [
-        ((), 2, 2),  # default config/config.yaml: spatial + goal
-        (("--configfile", "config/smoke.yaml"), 4, 1),
-        (("--configfile", "config/paper.yaml"), 4, 10),
+        ((), 2 + 5),  # default config/config.yaml: spatial (2 tasks) + goal (5 tasks)
+        (("--configfile", "config/smoke.yaml"), 4 * 1),
+        (("--configfile", "config/paper.yaml"), 4 * 10),
     ],
     ids=["default", "smoke", "paper"],
 )
-def test_dry_run(args, n_suites, tasks_per_suite):
+def test_dry_run(args, n_tasks):
     res = snakemake("-n", "all", *args)
     out = res.stdout + res.stderr
     assert res.returncode == 0, out
     for rule in RULES:
         assert re.search(rf"^rule {rule}:", out, re.M), f"rule {rule!r} not planned:\n{out}"
     counts = job_counts(out)
-    assert counts["demos"] == counts["counterparts"] == n_suites * tasks_per_suite
+    assert counts["demos"] == counts["counterparts"] == n_tasks
     assert counts["demo_stats"] == counts["scenes_figure"] == counts["all"] == 1
 
 
@@ -132,9 +132,10 @@ def test_malformed_config_aborts_before_any_job(tmp_path, bad, key):
 
 def test_per_suite_task_counts(tmp_path):
     cfg = tmp_path / "goal5.yaml"
-    cfg.write_text(yaml.safe_dump({"suite_tasks": {"goal": 5}}))
+    cfg.write_text(yaml.safe_dump({"tasks_per_suite": {"goal": 3}}))  # merges into the default
     res = snakemake("-n", "all", "--configfile", str(cfg))
     out = res.stdout + res.stderr
     assert res.returncode == 0, out
-    assert job_counts(out)["demos"] == 2 + 5
-    assert "results/demos/goal/goal_04.hdf5" in out and "results/demos/spatial/spatial_02.hdf5" not in out
+    assert job_counts(out)["demos"] == 2 + 3
+    assert "results/demos/goal/goal_02.hdf5" in out and "results/demos/goal/goal_03.hdf5" not in out
+    assert "results/demos/spatial/spatial_02.hdf5" not in out
