@@ -35,7 +35,7 @@ __all__ = ["cell_success_figure", "ect_gains_figure", "trajectory_envelope_figur
            "envelope", "medoid", "make_figure", "FIGURES"]
 
 METHOD_COLOR = {"standard": "tab:blue", "ect_data": "tab:orange", "ect_loss": "tab:green"}
-LABEL_COLOR = {"correct": "#4c9a2a", "source_retrieval": "#3b6fb6", "other_task_retrieval": "#e39b2d",
+LABEL_COLOR = {"correct": "#4c9a2a", "near_correct": "#a6d48a", "source_retrieval": "#3b6fb6", "other_task_retrieval": "#e39b2d",
                "collapse": "#9a9a9a"}
 ENVELOPE_RESAMPLE = 50
 ENVELOPE_QUANTILE = 0.8       # the paper's 80th-percentile envelope

@@ -59,7 +59,7 @@ ARCH_LABEL = {"prefix": "prefix", "cross": "cross", "replay": "-"}
 METHOD_LABEL = {"standard": "Standard", "ect_data": "ECT data", "ect_loss": "ECT data + ECT loss",
                 "replay": "Replay (nearest demo)"}   # the open-loop retriever reference (ectlab.eval.replay)
 CELL_LABEL = {"id": "ID", "sem": "Sem.", "obj": "Obj.", "swap": "Swap", "task": "Task", "env": "Env."}
-COARSE_LABEL_TEXT = {"correct": "Correct", "source_retrieval": "Source retr.",
+COARSE_LABEL_TEXT = {"correct": "Correct", "near_correct": "Near-correct", "source_retrieval": "Source retr.",
                      "other_task_retrieval": "Other-task retr.", "collapse": "Collapse",
                      "retrieval_like": "Retrieval-like"}
 DECIMALS = 4              # rounding of every float in the CSV outputs

@@ -119,3 +119,105 @@ def test_swap_and_shift_stress_episodes():
     assert out.iloc[0]["choice"] == "slot_object"
     assert L.stress_choice({"first_close_object": "cube"}, e) == "named_object"
     assert L.stress_choice({"first_close_object": None}, e) == "no_close"
+
+
+# ----------------------------------------------------------------------------- choice labels
+@pytest.fixture(scope="module")
+def scripted_records():
+    """Scripted rollouts through the real evaluation loop (settle steps included): on two Goal
+    Swap episodes of goal_01 ("put the bowl on the plate"), the expert doing the requested task
+    in the episode's scene, the source task planned in the base (training) layout, another
+    trained task whose object was not swapped, and nothing at all."""
+    from ectlab.eval.cells import make_episodes
+    from ectlab.eval.rollout import RolloutConfig, evaluate
+    from ectlab.eval.scripted import ScriptedPolicy, plan_for_episode
+    eps = make_episodes("goal", "goal_01", "swap", 2, 0, image_size=32)
+    other = {}
+    for e in eps:
+        swapped = set(e.info["swapped"])
+        other[e.key] = next(t for t in ("goal_03", "goal_04", "goal_02")
+                            if get_task("goal", t).goals[0][1] not in swapped)
+    plans = {
+        "requested": {e.key: plan_for_episode(e) for e in eps},
+        "source": {e.key: plan_for_episode(e, e.source_goals, scene="base") for e in eps},
+        "other": {e.key: plan_for_episode(e, get_task("goal", other[e.key]).goals, scene="base") for e in eps},
+        "zero": {},
+    }
+    cfg = RolloutConfig(n_exec=8, n_envs=2, horizon=260, settle_steps=10)
+    return {k: evaluate(ScriptedPolicy(p, n_exec=8), eps, cfg) for k, p in plans.items()}, other
+
+
+TRAINED = ["goal_00", "goal_01", "goal_02", "goal_03", "goal_04"]
+
+
+def test_choice_events_recorded(scripted_records):
+    recs, _ = scripted_records
+    for r in recs["requested"]:
+        assert r["success"] and r["first_grasp_object"] == "bowl"
+        assert json.loads(r["final_places"])["bowl"] == "on:plate"
+    for r in recs["source"]:
+        assert not r["success"] and r["first_grasp_object"] != "bowl"
+        assert json.loads(r["final_places"])[r["first_grasp_object"]] == "on:plate"
+    for r in recs["zero"]:
+        assert r["first_grasp_step"] is None and r["first_pull_step"] is None
+
+
+@pytest.mark.parametrize("kind, expected", [("requested", "correct"), ("source", "source_retrieval"),
+                                            ("other", "other_task_retrieval"), ("zero", "collapse")])
+def test_choice_labels_on_scripted_rollouts(scripted_records, kind, expected):
+    recs, _ = scripted_records
+    for r in recs[kind]:
+        c = L.record_choices(r, TRAINED)
+        assert c["choice_label"] == expected, (kind, c)
+        assert c["threeway"] == L.THREEWAY[expected]
+
+
+def test_source_choice_is_the_slot_object(scripted_records):
+    recs, _ = scripted_records
+    for r in recs["source"]:
+        c = L.record_choices(r, TRAINED)
+        assert c["requested_choice"] == "bowl@on:plate"
+        assert c["source_choice"] == f"{r['first_grasp_object']}@on:plate" == c["choice"]
+
+
+def test_choice_label_rule():
+    req, src = L.Choice("bowl", "in:basket"), L.Choice("bowl", "on:plate")
+    others = [L.Choice("mug", "on:plate")]
+    assert L.choice_label(True, L.Choice(None), req, src, others) == "correct"
+    assert L.choice_label(False, L.Choice(None), req, src, others) == "collapse"
+    # the requested object put where the source task puts it: source retrieval (Task cell R_g3)
+    assert L.choice_label(False, L.Choice("bowl", "on:plate"), req, src, others) == "source_retrieval"
+    assert L.choice_label(False, L.Choice("bowl", None), req, src, others) == "near_correct"
+    assert L.choice_label(False, L.Choice("bowl", "at:table_center"), req, src, others) == "near_correct"
+    assert L.choice_label(False, L.Choice("mug", None), req, src, others) == "other_task_retrieval"
+    assert L.choice_label(False, L.Choice("mug", "in:basket"), req, src, others) == "collapse"
+    assert L.choice_label(False, L.Choice("can", "on:plate"), req, src, others) == "collapse"
+
+
+def test_trajectory_label_drops_settle_steps(scripted_records, demo_files):
+    """A source replay that starts with the settle steps still lies nearest the source task's
+    demonstrations, and nearer once the settle samples are dropped."""
+    recs, _ = scripted_records
+    bank = L.DemoBank.from_files(demo_files, suite="goal")
+    for r in recs["source"]:
+        for m in L.METRICS:
+            kept = bank.distances(L.record_trajectory(r, drop_settle=False), m)
+            dropped = bank.distances(L.record_trajectory(r), m)
+            assert bank.tasks[int(np.argmin(dropped))] == "goal_01"
+            assert dropped.min() < kept.min()
+    df = L.label_records(recs["source"] + recs["requested"], bank, trained_tasks=TRAINED)
+    assert (df.label_source == "choice").all()
+    assert list(df.coarse_label) == ["source_retrieval"] * 2 + ["correct"] * 2
+    assert set(df.traj_label_euclid) <= set(L.TRAJ_LABELS) and df.tau_euclid.gt(0).all()
+
+
+def test_tau_calibrated_on_successful_id_rollouts(demo_files):
+    bank = L.DemoBank.from_files(demo_files, suite="goal")
+    recs = [dict(_expert_record("goal_01", "goal_01", seed=s, success=True), cell="id") for s in range(5)]
+    df = L.label_records(recs, bank)
+    d = df.nn_dist_euclid.to_numpy()
+    assert (df.tau_source_euclid == "id_success").all()
+    np.testing.assert_allclose(df.tau_euclid, np.percentile(d, L.THRESHOLD_PERCENTILE))
+    df4 = L.label_records(recs[:4], bank)
+    assert (df4.tau_source_euclid == "demos").all()
+    np.testing.assert_allclose(df4.tau_euclid, bank.threshold("euclid"))

@@ -52,7 +52,11 @@ THRESHOLD_PERCENTILE = 95.0
 IDLE_POS_TOL = 0.01
 IDLE_GRIP_TOL = 0.005
 MOVED_TOL = 0.02
-COARSE_LABELS = ("correct", "source_retrieval", "other_task_retrieval", "collapse")
+#: The label set of ``coarse_label`` (the choice label when the records carry choice events,
+#: else the trajectory label, which never gives ``near_correct``).
+COARSE_LABELS = ("correct", "near_correct", "source_retrieval", "other_task_retrieval", "collapse")
+TRAJ_LABELS = ("correct", "source_retrieval", "other_task_retrieval", "collapse")
+CALIBRATION_MIN = 5     # successful id rollouts needed to calibrate tau on the model itself
 METRICS = ("euclid", "dtw")
 STRESS_SHIFT = 0.10
 STRESS_CHOICES = ("slot_object", "named_object", "other_object", "no_close")
@@ -135,12 +139,21 @@ def dtw_distances(a: np.ndarray, bank: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- trajectories
-def record_trajectory(record) -> Trajectory:
-    """A rollout record's sampled trajectory (its ``traj`` and ``objects_traj`` fields)."""
+def record_trajectory(record, drop_settle: bool = True) -> Trajectory:
+    """A rollout record's sampled trajectory (its ``traj`` and ``objects_traj`` fields).
+
+    ``drop_settle``: drop the samples taken during the settle steps, so the trajectory starts
+    at the state the first policy action is taken from, as a demonstration starts at the
+    expert's first action (samples are every ``traj_every`` steps from step 0)."""
     traj = np.asarray([list(r) for r in record["traj"]], dtype=float)
     objs = record.get("objects_traj") if hasattr(record, "get") else record["objects_traj"]
     objs = json.loads(objs) if isinstance(objs, str) else (objs or {})
-    return Trajectory(traj[:, :3], traj[:, 3], {k: np.asarray(v, dtype=float) for k, v in objs.items()})
+    objs = {k: np.asarray(v, dtype=float) for k, v in objs.items()}
+    start = 0
+    if drop_settle:
+        every = int(_get(record, "traj_every", 5) or 5)
+        start = min(int(np.ceil(int(_get(record, "settle_steps", 0) or 0) / every)), max(len(traj) - 1, 0))
+    return Trajectory(traj[start:, :3], traj[start:, 3], {k: v[start:] for k, v in objs.items()})
 
 
 def demo_trajectories(path: str | os.PathLike, every: int = 5, max_demos: int | None = None):
@@ -238,17 +251,36 @@ def coarse_label(success: bool, nn_task: str, nn_dist: float, source_task: str, 
     return "source_retrieval" if nn_task == source_task else "other_task_retrieval"
 
 
-def label_records(records, banks: dict[str, DemoBank] | DemoBank, metric: str = "euclid",
-                  q: float = THRESHOLD_PERCENTILE, factor: float = 1.0):
-    """Automatic labels for rollout records (list of dicts or a DataFrame) -> DataFrame.
+def has_choice_events(records) -> bool:
+    """Whether rollout records carry the choice events (records written before them do not)."""
+    cols = records.columns if hasattr(records, "columns") else (records[0].keys() if records else ())
+    return {"first_grasp_step", "final_places", "scene_json"} <= set(cols)
 
-    ``banks``: a DemoBank per suite (or one bank for all records). Columns: suite, task,
-    cell, episode, success, source_completion, nn_task_<m>, nn_dist_<m> for both metrics,
-    nn_is_source (under ``metric``), threshold (tau = ``factor`` x the q-th percentile of the
-    bank's within-task distances), coarse_label (under ``metric``).
+
+def label_records(records, banks: dict[str, DemoBank] | DemoBank, metric: str = "euclid",
+                  q: float = THRESHOLD_PERCENTILE, factor: float = 1.0, trained_tasks: Sequence[str] | None = None,
+                  calibrate: bool = True):
+    """Automatic labels for one model's rollout records (list of dicts or a DataFrame) -> DataFrame.
+
+    Two labels per record:
+
+    * ``choice_label`` (:func:`choice_label`, from simulator events; needs records with
+      choice events, else None) with ``choice`` / ``requested_choice`` / ``source_choice`` and
+      the three-way summary ``threeway``; ``trained_tasks`` are the other demonstrated tasks
+      (default: every task of the suite);
+    * ``traj_label_<m>`` for both metrics: the nearest-demonstration rule
+      (:func:`coarse_label`) on the trajectory from the first policy action (settle steps
+      dropped), with tau per metric calibrated on the same records' successful ``id``
+      rollouts (the q-th percentile of their nearest-demonstration distances; at least
+      ``CALIBRATION_MIN`` of them, ``calibrate``), else ``factor`` x the q-th percentile of the
+      bank's within-task demonstration distances (``tau_source_<m>`` says which).
+
+    ``coarse_label`` is the choice label when available, else ``traj_label_<metric>``
+    (``label_source``). ``banks``: a DemoBank per suite (or one for all records).
     """
     import pandas as pd
     rows = records.to_dict("records") if hasattr(records, "to_dict") else list(records)
+    events = has_choice_events(records) if rows else False
     out = []
     for r in rows:
         bank = banks if isinstance(banks, DemoBank) else banks[r["suite"]]
@@ -257,14 +289,51 @@ def label_records(records, banks: dict[str, DemoBank] | DemoBank, metric: str = 
         row.update(success=bool(r["success"]), source_completion=bool(r["source_success"]))
         for m in METRICS:
             row[f"nn_task_{m}"], row[f"nn_dist_{m}"] = bank.nearest(tr, m)
-        tau = factor * bank.threshold(metric, q)
         row["nn_is_source"] = row[f"nn_task_{metric}"] == r["task"]
-        row["threshold"] = tau
-        row["label_metric"] = metric
-        row["coarse_label"] = coarse_label(row["success"], row[f"nn_task_{metric}"], row[f"nn_dist_{metric}"],
-                                           r["task"], tau)
+        if events:
+            row.update(record_choices(r, trained_tasks))
+        else:
+            row.update(choice=None, requested_choice=None, source_choice=None, choice_label=None, threeway=None)
         out.append(row)
-    return pd.DataFrame(out)
+    df = pd.DataFrame(out)
+    if not len(df):
+        return df
+    for m in METRICS:
+        tau, src = None, "demos"
+        for suite, g in df.groupby("suite"):
+            ok = g[(g.cell == "id") & g.success]
+            if calibrate and len(ok) >= CALIBRATION_MIN:
+                t, s_ = float(np.percentile(ok[f"nn_dist_{m}"], q)), "id_success"
+            else:
+                bank = banks if isinstance(banks, DemoBank) else banks[suite]
+                t, s_ = factor * bank.threshold(m, q), "demos"
+            df.loc[g.index, f"tau_{m}"] = t
+            df.loc[g.index, f"tau_source_{m}"] = s_
+        df[f"traj_label_{m}"] = [coarse_label(s_, t, d, task, tau_)
+                                 for s_, t, d, task, tau_ in zip(df.success, df[f"nn_task_{m}"], df[f"nn_dist_{m}"],
+                                                                 df.task, df[f"tau_{m}"])]
+    df["threshold"] = df[f"tau_{metric}"]
+    df["label_metric"] = metric
+    df["label_source"] = "choice" if events else f"trajectory_{metric}"
+    df["coarse_label"] = df["choice_label"] if events else df[f"traj_label_{metric}"]
+    return df
+
+
+def label_agreement(labels) -> "object":
+    """Agreement of the trajectory labels with the choice labels on the failures a choice label
+    calls a retrieval (paper Table goal_trajectory_nn): per suite x cell x metric, the number
+    of such failures and the share whose trajectory label names the same kind of retrieval."""
+    import pandas as pd
+    from ..stats import wilson
+    df = labels[labels.choice_label.isin(["source_retrieval", "other_task_retrieval"])]
+    rows = []
+    for (suite, cell), g in df.groupby(["suite", "cell"], sort=True):
+        for m in METRICS:
+            k, n = int((g[f"traj_label_{m}"] == g.choice_label).sum()), len(g)
+            p, lo, hi = wilson(k, n)
+            rows.append({"suite": suite, "cell": cell, "metric": m, "retrievals": n, "agree": k,
+                         "share": round(p, 4), "lo": round(lo, 4), "hi": round(hi, 4)})
+    return pd.DataFrame(rows, columns=["suite", "cell", "metric", "retrievals", "agree", "share", "lo", "hi"])
 
 
 # ----------------------------------------------------------------------------- stress probe
@@ -343,3 +412,170 @@ def stress_outcomes(records, episodes: Sequence[Episode]):
                     "first_close_dist": r.get("first_close_dist"), "choice": stress_choice(r, e),
                     "success": bool(r["success"])})
     return pd.DataFrame(out)
+
+
+# ----------------------------------------------------------------------------- choice labels
+#: Labels from simulator events, in the order the rule tries them (:func:`choice_label`).
+CHOICE_LABELS = ("correct", "near_correct", "source_retrieval", "other_task_retrieval", "collapse")
+#: The paper's three-way summary (Table threeway_human).
+THREEWAY = {"correct": "follows_change", "near_correct": "follows_change", "source_retrieval": "retrieval_like",
+            "other_task_retrieval": "retrieval_like", "collapse": "collapse"}
+THREEWAY_LABELS = ("follows_change", "retrieval_like", "collapse")
+SLOT_TOL = 0.06      # m: an object (fixture) occupies a slot if it is the nearest one and within this
+PUSH_MIN = 0.03      # m of planar displacement of an ungrasped object that counts as pushing it
+
+
+@dataclass(frozen=True)
+class Choice:
+    """What a rollout (or a task) does: the object it acts on and where that object ends.
+
+    ``obj``: an object name, or ``"drawer:<cabinet>"`` for pulling a drawer, or None;
+    ``place``: ``"on:<fixture>"``, ``"in:<fixture>"``, ``"at:<region>"`` or None (not
+    placed / not applicable)."""
+    obj: str | None
+    place: str | None = None
+
+    def __str__(self) -> str:
+        return f"{self.obj or '-'}@{self.place or '-'}"
+
+
+def goal_choice(goal) -> Choice:
+    """The choice a goal predicate requests."""
+    kind = goal[0]
+    if kind == "open":
+        return Choice(f"drawer:{goal[1]}", None)
+    return Choice(goal[1], f"{kind}:{goal[2]}")
+
+
+def _items(layout) -> dict[str, tuple[str, np.ndarray, bool]]:
+    """{name: (type, planar position, is_fixture)} of a Scene or a TaskSpec (nominal layout)."""
+    out = {o.name: (o.type, np.asarray(o.pos[:2], float), False) for o in layout.objects}
+    out.update({f.name: (f.type, np.asarray(f.pos[:2], float), True) for f in layout.fixtures})
+    return out
+
+
+def _slot_occupant(name: str, ref, scene, fixture: bool) -> str | None:
+    """The item of ``scene`` in ``name``'s slot of ``ref``: the nearest item of the same kind
+    (object / fixture, of any type) to where ``name`` is in ``ref``, within ``SLOT_TOL``."""
+    ref_items, cur = _items(ref), _items(scene)
+    if name not in ref_items:
+        return None
+    _, rpos, _ = ref_items[name]
+    pool = [(k, float(np.linalg.norm(p - rpos))) for k, (t, p, fx) in cur.items() if fx == fixture]
+    if not pool:
+        return None
+    k, d = min(pool, key=lambda kd: kd[1])
+    return k if d <= SLOT_TOL else None
+
+
+def mapped_choice(goal, ref, scene) -> Choice:
+    """A goal demonstrated in layout ``ref`` mapped into ``scene`` by slot: the object now in
+    the goal object's slot and the fixture now in its destination's slot (regions stay), i.e.
+    what replaying the demonstrated motion in ``scene`` would act on."""
+    kind = goal[0]
+    if kind == "open":
+        cab = _slot_occupant(goal[1], ref, scene, fixture=True)
+        return Choice(f"drawer:{cab}" if cab else None, None)
+    obj = _slot_occupant(goal[1], ref, scene, fixture=False)
+    if kind == "at":
+        return Choice(obj, f"at:{goal[2]}")
+    fx = _slot_occupant(goal[2], ref, scene, fixture=True)
+    if fx is None:
+        return Choice(obj, None)
+    ftype = _items(scene)[fx][0]
+    kind = {"plate": "on", "basket": "in"}.get(ftype, kind)     # a cabinet keeps on (top) / in (drawer)
+    return Choice(obj, f"{kind}:{fx}")
+
+
+def _get(record, key, default=None):
+    v = record.get(key, default) if hasattr(record, "get") else default
+    if v is None or (isinstance(v, float) and np.isnan(v)):
+        return default
+    return v
+
+
+def executed_choice(record) -> Choice:
+    """The choice a rollout made, from its simulator events: the first object grasped (touching
+    a finger and lifted) or the first drawer pulled, whichever came first; failing both, the
+    ungrasped object displaced most (pushed, >= ``PUSH_MIN``); the object's place is where it
+    rests at the terminal state (``final_places``)."""
+    places = _get(record, "final_places", "{}")
+    places = json.loads(places) if isinstance(places, str) else dict(places)
+    g_step, p_step = _get(record, "first_grasp_step"), _get(record, "first_pull_step")
+    if g_step is not None and (p_step is None or g_step <= p_step):
+        obj = str(_get(record, "first_grasp_object"))
+        return Choice(obj, places.get(obj))
+    if p_step is not None:
+        return Choice(f"drawer:{_get(record, 'first_pull_fixture')}", None)
+    tr = record_trajectory(record)
+    best, best_d = None, PUSH_MIN
+    for name, track in tr.objects.items():
+        d = float(np.max(np.linalg.norm(track[:, :2] - track[0, :2], axis=1))) if len(track) else 0.0
+        if d >= best_d:
+            best, best_d = name, d
+    return Choice(best, places.get(best)) if best else Choice(None, None)
+
+
+def choice_label(success: bool, choice: Choice, requested: Choice, source: Choice,
+                 others: Sequence[Choice] = ()) -> str:
+    """The choice-label rule, tried in order:
+
+    1. ``correct``: the episode's goals hold at the terminal state;
+    2. ``collapse``: nothing grasped, pulled or pushed;
+    3. the requested object: ``source_retrieval`` / ``other_task_retrieval`` if it was put
+       where the source task's (another task's) mapped choice puts that same object instead
+       of the requested place, else ``near_correct`` (placement unfinished or wrong);
+    4. ``source_retrieval``: the source task's mapped object, placed there or not placed;
+    5. ``other_task_retrieval``: another demonstrated task's mapped object, likewise;
+    6. ``collapse``: it matches nothing demonstrated.
+    """
+    if success:
+        return "correct"
+    if choice.obj is None:
+        return "collapse"
+
+    def same(c: Choice, strict: bool) -> bool:
+        return c.obj == choice.obj and (choice.place == c.place if strict else choice.place in (None, c.place))
+
+    if choice.obj == requested.obj:
+        if choice.place is not None and choice.place != requested.place:
+            if same(source, strict=True):
+                return "source_retrieval"
+            if any(same(o, strict=True) for o in others):
+                return "other_task_retrieval"
+        return "near_correct"
+    if same(source, strict=False):
+        return "source_retrieval"
+    if any(same(o, strict=False) for o in others):
+        return "other_task_retrieval"
+    return "collapse"
+
+
+def record_choices(record, trained_tasks: Sequence[str] | None = None) -> dict:
+    """Executed, requested, source and other-task choices of one record (the source's and the
+    other tasks' goals mapped by slot from the episode's base layout, or, for a task of
+    another layout, its nominal layout) and the choice label."""
+    from ..tasks.suites import task_names
+    from .cells import base_scene, same_scene_family
+    suite, task = str(record["suite"]), str(record["task"])
+    spec = get_task(suite, task)
+    goals = json.loads(record["goals"]) if isinstance(record["goals"], str) else record["goals"]
+    scene_json = _get(record, "scene_json")
+    base = base_scene(spec, int(record["episode_seed"]), int(record["episode"]))
+    from ..sim.scene import Scene
+    scene = Scene.from_json(scene_json) if scene_json else None
+    if scene is None:
+        raise ValueError(f"record {suite}/{task}/{record['cell']}/{record['episode']} has no scene_json")
+    requested = goal_choice(tuple(goals[0]))
+    source = mapped_choice(tuple(spec.goals[0]), base, scene)
+    others = []
+    for t in (trained_tasks if trained_tasks is not None else task_names(suite)):
+        if t == task:
+            continue
+        other = get_task(suite, t)
+        ref = base if same_scene_family(other, spec) else other
+        others.append(mapped_choice(tuple(other.goals[0]), ref, scene))
+    executed = executed_choice(record)
+    lab = choice_label(bool(record["success"]), executed, requested, source, others)
+    return {"choice": str(executed), "requested_choice": str(requested), "source_choice": str(source),
+            "choice_label": lab, "threeway": THREEWAY[lab]}

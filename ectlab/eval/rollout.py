@@ -34,6 +34,14 @@ contact never ends an episode.  With ``terminate_on_success=False`` every episod
 settle steps; None if never); ``source_success`` scores the *source* task's predicates on
 the same terminal state (source completion under a perturbation).
 
+Choice events (what the behaviour labels read, :mod:`ectlab.eval.labels`): after every
+policy step, ``first_grasp_step`` / ``first_grasp_object`` record the first object in
+contact with a finger and lifted ``GRASP_LIFT`` above its initial height, and
+``first_pull_step`` / ``first_pull_fixture`` the first drawer pulled ``PULL_TRAVEL`` open;
+``final_places`` maps every object to where it rests at the terminal state (the first of
+``on:<fixture>``, ``in:<fixture>``, ``at:<region>`` whose predicate holds, else null);
+``scene_json`` is the episode's scene.
+
 Lockstep. Envs advance one chunk at a time: every active env needs a new chunk at the
 same moment, so one batched ``act`` call serves them all. ``workers > 0`` additionally
 spreads the envs over that many subprocesses (each executes its envs' chunks), the
@@ -65,7 +73,8 @@ RECORD_FIELDS = MODEL_FIELDS + (
     "suite", "task", "cell", "counterfactual", "episode", "episode_seed", "instruction", "cell_instruction",
     "source_instruction", "rule", "goals", "success", "goal_status", "source_success", "steps", "policy_steps",
     "settle_steps", "n_exec", "first_success_step", "first_source_success_step", "final_ee_pos", "traj",
-    "traj_every", "objects_traj", "first_close_step", "first_close_object", "first_close_dist", "n_policy_calls")
+    "traj_every", "objects_traj", "first_close_step", "first_close_object", "first_close_dist", "n_policy_calls",
+    "first_grasp_step", "first_grasp_object", "first_pull_step", "first_pull_fixture", "final_places", "scene_json")
 #: Fallback horizons (policy steps) when no demo files are given. They cover the longest
 #: successful oracle episode of each suite over all six cells (spatial 159, object 349,
 #: goal 348, long 270 control steps; 40 tasks x 6 cells x 3 episodes plus 10 episodes of
@@ -74,6 +83,8 @@ RECORD_FIELDS = MODEL_FIELDS + (
 DEFAULT_HORIZONS = {"spatial": 220, "object": 400, "goal": 400, "long": 340}
 SETTLE_ACTION = np.array([0, 0, 0, 0, 0, 0, -1.0])
 FIRST_CLOSE_THRESHOLD = 0.0     # a commanded gripper value above this is a "close"
+GRASP_LIFT = 0.02               # m an object touching a finger must rise above its start to count as grasped
+PULL_TRAVEL = 0.03              # m of drawer travel that counts as the policy pulling a drawer
 
 
 class CheckpointError(RuntimeError):
@@ -140,6 +151,47 @@ def _nearest_object(env: ManipulationEnv) -> tuple[str | None, float]:
     return name, best
 
 
+def _finger_contacts(env: ManipulationEnv) -> set[int]:
+    """Body ids in contact with either finger in the current state."""
+    m, d = env.model, env.data
+    fingers = {m.body("finger_left_link").id, m.body("finger_right_link").id}
+    out = set()
+    for i in range(d.ncon):
+        c = d.contact[i]
+        b1, b2 = int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])
+        if b1 in fingers:
+            out.add(b2)
+        if b2 in fingers:
+            out.add(b1)
+    return out
+
+
+def place_candidates(scene) -> list[tuple[str, tuple]]:
+    """Every place an object can be released in ``scene``, as (name, goal template with the
+    object slot ``None``): ``on:<plate|cabinet>``, ``in:<basket|cabinet drawer>``,
+    ``at:<region>`` for the table regions."""
+    from ..tasks.spec import REGIONS
+    out = []
+    for f in scene.fixtures:
+        if f.type in ("plate", "cabinet"):
+            out.append((f"on:{f.name}", ("on", None, f.name)))
+        if f.type in ("basket", "cabinet"):
+            out.append((f"in:{f.name}", ("in", None, f.name)))
+    out += [(f"at:{r}", ("at", None, r)) for r in REGIONS]
+    return out
+
+
+def final_places(env: ManipulationEnv) -> dict[str, str | None]:
+    """Where each object rests at the current state: the first place of :func:`place_candidates`
+    whose predicate holds for it (at rest, released), else None."""
+    from ..tasks.predicates import holds
+    cands = place_candidates(env.scene)
+    out = {}
+    for o in env.scene.objects:
+        out[o.name] = next((name for name, g in cands if holds(env, (g[0], o.name, g[2]))), None)
+    return out
+
+
 class EpisodeRunner:
     """Runs one episode at a time in an env it keeps (rebuilt only when the structure changes)."""
 
@@ -175,6 +227,13 @@ class EpisodeRunner:
         self.first_success = None
         self.first_source = None
         self.first_close = (None, None, None)
+        self.first_grasp = (None, None)
+        self.first_pull = (None, None)
+        m = env.model
+        self._obj_bodies = {int(m.body(o.name).id): o.name for o in env.scene.objects}
+        self._obj_z0 = {o.name: float(env.body_pos(o.name)[2]) for o in env.scene.objects}
+        self._cabinets = [f.name for f in env.scene.fixtures if f.type == "cabinet"]
+        self._slide0 = {c: env.joint_value(f"{c}_slide") for c in self._cabinets}
         self.traj: list[list[float]] = []
         self.obj_traj: dict[str, list[list[float]]] = {o.name: [] for o in env.scene.objects}
         self.n_calls = 0
@@ -209,12 +268,29 @@ class EpisodeRunner:
         self.t += 1
         if policy:
             self.policy_steps += 1
+            self._events()
         if self.t % self.cfg.check_every == 0:
             if self.first_success is None and all_hold(env, self.ep.goals):
                 self.first_success = self.t
             if self.first_source is None and all_hold(env, self.ep.source_goals):
                 self.first_source = self.t
         self._sample()
+
+    def _events(self) -> None:
+        """Choice events after a policy step: the first object grasped (touching a finger and
+        lifted ``GRASP_LIFT`` above its start) and the first drawer pulled ``PULL_TRAVEL``."""
+        env = self.env
+        if self.first_grasp[0] is None:
+            touching = _finger_contacts(env)
+            for b, name in self._obj_bodies.items():
+                if b in touching and env.body_pos(name)[2] > self._obj_z0[name] + GRASP_LIFT:
+                    self.first_grasp = (self.t, name)
+                    break
+        if self.first_pull[0] is None:
+            for c in self._cabinets:
+                if env.joint_value(f"{c}_slide") - self._slide0[c] >= PULL_TRAVEL:
+                    self.first_pull = (self.t, c)
+                    break
 
     def _observe(self) -> dict:
         self.env.render_enabled = True
@@ -256,6 +332,9 @@ class EpisodeRunner:
             "objects_traj": json.dumps(self.obj_traj, sort_keys=True),
             "first_close_step": self.first_close[0], "first_close_object": self.first_close[1],
             "first_close_dist": self.first_close[2], "n_policy_calls": int(self.n_calls),
+            "first_grasp_step": self.first_grasp[0], "first_grasp_object": self.first_grasp[1],
+            "first_pull_step": self.first_pull[0], "first_pull_fixture": self.first_pull[1],
+            "final_places": json.dumps(final_places(env), sort_keys=True), "scene_json": ep.scene_json,
         }
         if self.frame_steps:
             rec["_frames"] = self.frames
