@@ -63,6 +63,9 @@ rule all:
         video_dirs(),
         "results/tables/behaviour_labels.csv",
         "results/tables/behaviour_labels.md",
+        "results/tables/label_threeway.md",
+        "results/tables/label_agreement.md",
+        "results/tables/stress_probe.md",
         paper_table_paths(),
         paper_figure_paths(),
     default_target: True

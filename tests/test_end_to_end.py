@@ -42,7 +42,9 @@ def test_every_output_exists(smoke_run):
               "language/embeddings.npz", "subsets/subsets.json", "figures/training_curves.png",
               "tables/oracle_check.csv", "tables/oracle_check.md",
               "tables/behaviour_labels.csv", "tables/behaviour_labels.md", "tables/validation.csv",
-              "tables/validation.md", "figures/validation.png", "eval/replay/spatial.parquet"]:
+              "tables/validation.md", "figures/validation.png", "eval/replay/spatial.parquet",
+              "tables/label_threeway.csv", "tables/label_agreement.csv", "tables/stress_probe.csv",
+              "tables/stress_probe.md"]:
         assert (r / p).is_file(), p
     stats = pd.read_csv(r / "tables/demo_stats.csv")
     assert len(stats) == 4 and (stats.successes == 3).all()      # 2 trained on + 1 held out
@@ -62,9 +64,19 @@ def test_every_output_exists(smoke_run):
     five = pd.read_csv(r / "tables/five_cell.csv")
     assert "replay" in set(five["method"])
     labels = pd.read_csv(r / "tables/behaviour_labels.csv")
-    assert set(labels.label) == {"correct", "source_retrieval", "other_task_retrieval", "collapse"}
+    assert set(labels.label) == {"correct", "near_correct", "source_retrieval", "other_task_retrieval", "collapse"}
     shares = labels.groupby(["suite", "arch", "method", "scale", "cell"]).share.sum()
-    assert (abs(shares - 1.0) < 1e-3).all()          # the four labels partition every cell
+    assert (abs(shares - 1.0) < 1e-3).all()          # the five labels partition every cell
+    lab = pd.read_parquet(r / "labels/prefix/standard/s100/seed0/goal.parquet")
+    assert (lab.label_source == "choice").all() and lab.choice_label.notna().all()   # from simulator events
+    three = pd.read_csv(r / "tables/label_threeway.csv")
+    assert set(three.cell) == {"swap", "task"}
+    assert (abs(three.groupby(["suite", "arch", "method", "scale", "cell"]).share.sum() - 1.0) < 1e-3).all()
+    stress = pd.read_csv(r / "tables/stress_probe.csv")
+    # spatial_00 (two identical bowls) and goal_00 (the drawer, no object named) have no probe
+    assert set(stress.suite) == {"object", "long"}
+    per_model = stress.groupby(["arch", "method", "scale", "seed", "suite"])
+    assert len(per_model) == 2 * len(models) and (per_model.k.sum() == per_model.n.first()).all()
     oracle = pd.read_csv(r / "tables/oracle_check.csv")
     assert len(oracle) == 24 and (oracle.rate >= 0.9).all()
     pairs = pd.read_csv(r / "counterparts/pair_index.csv")

@@ -118,7 +118,8 @@ def test_swap_and_shift_stress_episodes():
     out = L.stress_outcomes(recs, eps)
     assert out.iloc[0]["choice"] == "slot_object"
     assert L.stress_choice({"first_close_object": "cube"}, e) == "named_object"
-    assert L.stress_choice({"first_close_object": None}, e) == "no_close"
+    assert L.stress_choice({"first_close_object": None}, e) == "no_grasp"
+    assert L.stress_choice({"first_grasp_step": 40, "first_grasp_object": "cube", "first_close_object": "can"}, e) == "named_object"
 
 
 # ----------------------------------------------------------------------------- choice labels

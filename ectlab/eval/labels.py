@@ -30,8 +30,8 @@ separate analysis that these only approximate, cf. its Table goal_trajectory_nn)
   :func:`make_stress_episodes` swaps the instruction-named object with another object,
   which then occupies the named object's source-bound slot, and shifts that object by
   10 cm; the instruction is unchanged. :func:`stress_outcomes` records which object the
-  policy goes for: the object nearest the gripper at its first close
-  (``record["first_close_object"]``).
+  policy goes for: the first object it grasps (``record["first_grasp_object"]``; for
+  records without choice events, the object nearest the gripper at its first close).
 """
 from __future__ import annotations
 
@@ -59,7 +59,7 @@ TRAJ_LABELS = ("correct", "source_retrieval", "other_task_retrieval", "collapse"
 CALIBRATION_MIN = 5     # successful id rollouts needed to calibrate tau on the model itself
 METRICS = ("euclid", "dtw")
 STRESS_SHIFT = 0.10
-STRESS_CHOICES = ("slot_object", "named_object", "other_object", "no_close")
+STRESS_CHOICES = ("slot_object", "named_object", "other_object", "no_grasp")
 
 
 @dataclass
@@ -386,10 +386,12 @@ def make_stress_episodes(task: str, n: int, seed: int, suite: str = "object", sh
 
 
 def stress_choice(record, episode: Episode) -> str:
-    """Which object the policy went for: the object nearest the gripper at its first close."""
-    obj = record.get("first_close_object") if hasattr(record, "get") else record["first_close_object"]
-    if obj is None or (isinstance(obj, float) and np.isnan(obj)):
-        return "no_close"
+    """Which object the policy went for: the first object it grasped (records with choice
+    events), else the object nearest the gripper at its first close."""
+    key = "first_grasp_object" if "first_grasp_step" in record else "first_close_object"
+    obj = _get(record, key)
+    if obj is None:
+        return "no_grasp"
     if obj == episode.info["slot_object"]:
         return "slot_object"
     if obj == episode.info["named"]:
@@ -408,7 +410,8 @@ def stress_outcomes(records, episodes: Sequence[Episode]):
     for r in rows:
         e = by_key[(r["task"], r["episode"])]
         out.append({"suite": r["suite"], "task": r["task"], "episode": r["episode"], "named": e.info["named"],
-                    "slot_object": e.info["slot_object"], "first_close_object": r.get("first_close_object"),
+                    "slot_object": e.info["slot_object"], "first_grasp_object": r.get("first_grasp_object"),
+                    "first_close_object": r.get("first_close_object"),
                     "first_close_dist": r.get("first_close_dist"), "choice": stress_choice(r, e),
                     "success": bool(r["success"])})
     return pd.DataFrame(out)

@@ -89,16 +89,18 @@ def model_filmstrips(*, policy_path: str, episode_files, embeddings: str, out_di
 
 
 def label_model_suite(*, records_path: str, demo_files, out_path: str, max_per_task: int | None = 20,
-                      metric: str = "euclid") -> dict:
+                      metric: str = "euclid", trained_tasks=None) -> dict:
     """Automatic behaviour labels (ectlab.eval.labels) of one model's records on one suite,
-    against that suite's training demonstrations."""
+    against that suite's training demonstrations (``trained_tasks``: the demonstrated tasks
+    whose choices count as other-task retrieval; default every task of the suite)."""
     import pandas as pd
 
     from .labels import DemoBank, label_records
     from .rollout import read_records
     records = read_records(records_path)
     bank = DemoBank.from_files(list(demo_files), max_per_task=max_per_task)
-    df = label_records(records, bank, metric=metric)
+    df = label_records(records, bank, metric=metric,
+                       trained_tasks=list(trained_tasks) if trained_tasks is not None else None)
     Path(out_path).parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(str(out_path) + ".partial")
     df.to_parquet(tmp, index=False)
@@ -123,3 +125,93 @@ def label_share_table(label_files):
             p, lo, hi = wilson(c, n)
             rows.append(dict(zip(keys, k), label=lab, k=c, n=n, share=round(p, 4), lo=round(lo, 4), hi=round(hi, 4)))
     return pd.DataFrame(rows)
+
+
+def label_threeway_table(label_files, cells=("swap", "task")):
+    """The paper's three-way summary (Table threeway_human) of the choice labels on the
+    counterfactual cells' failures and successes: per suite x arch x method x scale x cell,
+    the share that follows the changed requirement (correct + near_correct), is
+    retrieval-like (source + other-task retrieval) or collapses, Wilson 95% intervals."""
+    import pandas as pd
+
+    from ..stats import wilson
+    from .labels import THREEWAY_LABELS
+    df = pd.concat([pd.read_parquet(p) for p in label_files], ignore_index=True)
+    df = df[df.cell.isin(list(cells)) & df.threeway.notna()]
+    rows = []
+    keys = ["suite", "arch", "method", "scale", "cell"]
+    for k, g in df.groupby(keys, sort=False):
+        for lab in THREEWAY_LABELS:
+            c = int((g.threeway == lab).sum())
+            p, lo, hi = wilson(c, len(g))
+            rows.append(dict(zip(keys, k), summary=lab, k=c, n=len(g), share=round(p, 4), lo=round(lo, 4),
+                             hi=round(hi, 4)))
+    return pd.DataFrame(rows, columns=keys + ["summary", "k", "n", "share", "lo", "hi"])
+
+
+def label_agreement_table(label_files):
+    """Agreement of the trajectory labels with the choice labels on choice-labelled retrievals
+    (:func:`ectlab.eval.labels.label_agreement`), pooled over models."""
+    import pandas as pd
+
+    from .labels import label_agreement
+    df = pd.concat([pd.read_parquet(p) for p in label_files], ignore_index=True)
+    if "choice_label" not in df or df.choice_label.isna().all():
+        return label_agreement(df.iloc[:0].assign(choice_label=pd.Series(dtype=object)))
+    return label_agreement(df)
+
+
+# ----------------------------------------------------------------------------- stress probe
+def stress_tasks(suite: str, tasks) -> list[str]:
+    """The tasks of ``tasks`` that the swap-and-shift probe applies to: those whose goal names
+    an object with another object of a different type in the scene to swap it with."""
+    from ..tasks.suites import get_task
+    out = []
+    for t in tasks:
+        spec = get_task(suite, t)
+        named = [g[1] for g in spec.goals if g[0] in ("on", "in", "at")]
+        if not named:
+            continue
+        o = next(x for x in spec.objects if x.name == named[0])
+        if any(x.type != o.type for x in spec.objects if x.name != o.name):
+            out.append(t)
+    return out
+
+
+def make_stress_suite(suite: str, tasks, n: int, seed: int, **kw):
+    """Swap-and-shift probe episodes (:func:`ectlab.eval.labels.make_stress_episodes`) for the
+    applicable tasks of one suite."""
+    from .labels import make_stress_episodes
+    eps = []
+    for t in stress_tasks(suite, tasks):
+        eps += make_stress_episodes(t, n, seed, suite=suite, **kw)
+    return eps
+
+
+def stress_table(record_files, episode_files):
+    """Per model x suite: how the stress probe's rollouts choose (slot object = follows the
+    source-bound slot, named object = follows the instruction, other, none), Wilson 95%."""
+    import pandas as pd
+
+    from ..stats import wilson
+    from .labels import STRESS_CHOICES, stress_outcomes
+    from .rollout import read_records
+    eps = {}
+    for p in episode_files:
+        for e in load_episodes(p):
+            eps.setdefault(e.suite, []).append(e)
+    rows = []
+    for p in record_files:
+        rec = read_records(p)
+        if not len(rec):
+            continue
+        suite = str(rec.suite.iloc[0])
+        out = stress_outcomes(rec, eps[suite])
+        info = {k: rec[k].iloc[0] for k in ("arch", "method", "scale", "seed")}
+        for ch in STRESS_CHOICES:
+            c = int((out.choice == ch).sum())
+            pr, lo, hi = wilson(c, len(out))
+            rows.append({**info, "suite": suite, "choice": ch, "k": c, "n": len(out), "share": round(pr, 4),
+                         "lo": round(lo, 4), "hi": round(hi, 4)})
+    return pd.DataFrame(rows, columns=["arch", "method", "scale", "seed", "suite", "choice", "k", "n", "share",
+                                       "lo", "hi"])

@@ -160,6 +160,7 @@ rule eval_all:
         all_eval_paths(),
         replay_eval_paths(),
         "results/tables/behaviour_labels.csv",
+        "results/tables/stress_probe.csv",
 
 
 def label_path(arch, method, scale, seed, suite):
@@ -194,23 +195,116 @@ rule labels:
         code=code("label_rollouts.py"),
         max_per_task=config["training"]["demos_per_task"],
         metric="euclid",
+        trained_tasks=lambda wc: task_ids(wc.suite),
     script:
         "../scripts/label_rollouts.py"
 
 
 rule label_table:
-    """Coarse behaviour-label shares with Wilson intervals, per suite x method x cell."""
+    """Behaviour-label shares with Wilson intervals, per suite x method x cell; the three-way
+    summary of the counterfactual cells; trajectory-vs-choice label agreement."""
     input:
         all_label_paths(),
     output:
         csv="results/tables/behaviour_labels.csv",
         md="results/tables/behaviour_labels.md",
+        threeway_csv="results/tables/label_threeway.csv",
+        threeway_md="results/tables/label_threeway.md",
+        agreement_csv="results/tables/label_agreement.csv",
+        agreement_md="results/tables/label_agreement.md",
     log:
         "results/logs/label_table.log",
     params:
         code=code("label_table.py"),
     script:
         "../scripts/label_table.py"
+
+
+# ---- the swap-and-shift stress probe (paper App. C.3): the named object and another one
+# exchanged, the other one shifted 10 cm; which object does the policy grasp?
+def stress_suites():
+    """Configured suites with at least one task the stress probe applies to."""
+    from ectlab.eval.pipeline import stress_tasks
+    return [s for s in SUITES if stress_tasks(s, task_ids(s))]
+
+
+def stress_paths():
+    return [f"results/stress/{a}/{m}/s{sc}/seed{sd}/{s}.parquet"
+            for a, m, sc, sd in training_jobs() for s in stress_suites()]
+
+
+rule stress_episodes:
+    """Stored swap-and-shift probe episodes of one suite (its applicable tasks)."""
+    output:
+        "results/episodes/{suite}/stress.hdf5",
+    log:
+        "results/logs/eval_episodes/{suite}_stress.log",
+    threads: 1
+    resources:
+        mem_mb=1500,
+        runtime=30,
+    params:
+        code=code("stress_episodes.py"),
+        suite=lambda wc: wc.suite,
+        tasks=lambda wc: task_ids(wc.suite),
+        n=EVAL["episodes_per_task"],
+        seed=config["seed"],
+        image_size=config["sim"]["image_size"],
+        control_hz=config["sim"]["control_hz"],
+        physics_dt=config["sim"]["physics_dt"],
+    script:
+        "../scripts/stress_episodes.py"
+
+
+rule stress_eval:
+    """Roll out one trained model on one suite's stress-probe episodes."""
+    input:
+        policy="results/models/{arch}/{method}/s{scale}/seed{seed}/policy.pt",
+        episodes=lambda wc: [f"results/episodes/{wc.suite}/stress.hdf5"],
+        embeddings="results/language/embeddings.npz",
+    output:
+        "results/stress/{arch}/{method}/s{scale}/seed{seed}/{suite}.parquet",
+    log:
+        "results/logs/stress/{arch}_{method}_s{scale}_seed{seed}_{suite}.log",
+    benchmark:
+        "results/benchmarks/stress/{arch}_{method}_s{scale}_seed{seed}_{suite}.tsv"
+    wildcard_constraints:
+        arch="prefix|cross",
+        method="standard|ect_data|ect_loss",
+        scale=r"\d+",
+        seed=r"\d+",
+    threads: EVAL["threads"]
+    resources:
+        mem_mb=EVAL["mem_mb"],
+        runtime=60,
+    params:
+        code=code("evaluate_model.py"),
+        model_info=lambda wc: {"arch": wc.arch, "method": wc.method, "scale": int(wc.scale), "seed": int(wc.seed)},
+        n_envs=EVAL["n_envs"],
+        n_exec=EVAL["n_exec"],
+        settle_steps=EVAL["settle_steps"],
+        terminate_on_success=EVAL["terminate_on_success"],
+        horizon=EVAL["horizon"],
+        torch_threads=EVAL["torch_threads"],
+        seed=config["seed"],
+    script:
+        "../scripts/evaluate_model.py"
+
+
+rule stress_table:
+    """Stress-probe choices per model and suite (slot object vs named object), Wilson 95%."""
+    input:
+        records=stress_paths(),
+        episodes=[f"results/episodes/{s}/stress.hdf5" for s in stress_suites()],
+    output:
+        csv="results/tables/stress_probe.csv",
+        md="results/tables/stress_probe.md",
+    log:
+        "results/logs/stress_table.log",
+    params:
+        code=code("stress_table.py"),
+    script:
+        "../scripts/stress_table.py"
 
 
 def video_dirs():

@@ -11,4 +11,5 @@ from ectlab.eval.pipeline import label_model_suite  # noqa: E402
 
 p = snakemake.params
 print(label_model_suite(records_path=snakemake.input.records, demo_files=list(snakemake.input.demos),
-                        out_path=snakemake.output[0], max_per_task=p.max_per_task, metric=p.metric))
+                        out_path=snakemake.output[0], max_per_task=p.max_per_task, metric=p.metric,
+                        trained_tasks=list(p.trained_tasks)))
