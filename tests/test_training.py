@@ -248,10 +248,33 @@ def test_resume_is_bit_exact(demo_dir, emb, tmp_path, mode, arch):
     assert train(cfg, tmp_path / "resumed", embeddings=emb)["start_step"] == 4
 
 
-def test_resume_rejects_changed_config(demo_dir, emb, tmp_path):
-    train(cfg_for(demo_dir, steps=2), tmp_path / "run", embeddings=emb)
-    with pytest.raises(ValueError, match="different config"):
-        train(cfg_for(demo_dir, steps=2, lr=5e-4), tmp_path / "run", embeddings=emb)
+def test_resume_starts_fresh_on_changed_config(demo_dir, emb, tmp_path):
+    train(cfg_for(demo_dir, steps=2), tmp_path / "run", embeddings=emb, max_steps=1)
+    r = train(cfg_for(demo_dir, steps=3), tmp_path / "run", embeddings=emb)
+    assert r["start_step"] == 0 and r["end_step"] == 3 and "config differs in steps" in r["fresh_reason"]
+    straight = train(cfg_for(demo_dir, steps=3), tmp_path / "straight", embeddings=emb)
+    _assert_same_state(load_checkpoint(tmp_path / "run" / "policy.pt")["model"],
+                       load_checkpoint(tmp_path / "straight" / "policy.pt")["model"])
+    assert straight["fresh_reason"] is None
+
+
+def test_resume_starts_fresh_on_changed_input_content(demo_dir, emb, tmp_path):
+    """Same paths, same config, different file content (the stale-resume bug): start fresh."""
+    import shutil
+
+    import h5py
+    d = tmp_path / "demos"
+    shutil.copytree(demo_dir, d)
+    cfg = cfg_for(d, steps=4)
+    assert train(cfg, tmp_path / "run", embeddings=emb, max_steps=2)["end_step"] == 2
+    with h5py.File(files(d)[0], "a") as f:
+        f["data/demo_0/actions"][0, 0] += 0.5
+    r = train(cfg, tmp_path / "run", embeddings=emb)
+    assert r["start_step"] == 0 and r["fresh_reason"] == f"input files changed: {files(d)[0]}"
+    # unchanged inputs resume; a finished checkpoint is kept unless the caller says otherwise
+    assert train(cfg, tmp_path / "run", embeddings=emb)["start_step"] == 4
+    r = train(cfg, tmp_path / "run", embeddings=emb, resume_finished=False)
+    assert r["start_step"] == 0 and "finished" in r["fresh_reason"]
 
 
 def test_checkpoint_roundtrip_and_outputs(demo_dir, emb, tmp_path):

@@ -62,7 +62,7 @@ def train_grid_job(*, work_dir: str, outputs: dict, **kw) -> dict:
     versions.json and validation.json to the declared ``outputs`` (keys policy, log_csv,
     config, versions, validation; a missing key is not copied)."""
     cfg = grid_train_config(**kw)
-    summary = train(cfg, work_dir)
+    summary = train(cfg, work_dir, resume_finished=False)
     src = Path(work_dir)
     for key, name in (("policy", "policy.pt"), ("log_csv", "log.csv"), ("config", "config.json"),
                       ("versions", "versions.json"), ("validation", "validation.json")):

@@ -232,10 +232,11 @@ def _tuplify(x):
 
 def save_checkpoint(path: str | os.PathLike, *, policy: FlowMatchingPolicy, ema: EMA | None,
                     optimizer: torch.optim.Optimizer, scheduler, step: int, rng: dict, cfg: TrainConfig,
-                    extra: dict | None = None) -> None:
+                    extra: dict | None = None, inputs: dict[str, str] | None = None) -> None:
     """Write ``policy.pt`` atomically: a dict with keys ``model``, ``ema`` (or None),
     ``optimizer``, ``scheduler``, ``step``, ``rng``, ``norm_stats``, ``config``,
-    ``policy_config``, ``format`` and ``extra``.  Loadable with ``weights_only=True``."""
+    ``policy_config``, ``format``, ``extra`` and ``inputs`` (content digests of the input
+    files, :func:`input_digests`).  Loadable with ``weights_only=True``."""
     path = Path(path)
     ckpt = {
         "format": "ectlab.policy/1",
@@ -249,6 +250,7 @@ def save_checkpoint(path: str | os.PathLike, *, policy: FlowMatchingPolicy, ema:
         "config": cfg.to_dict(),
         "policy_config": cfg.policy.to_dict(),
         "extra": extra or {},
+        "inputs": dict(inputs or {}),
     }
     tmp = path.with_name(path.name + ".partial")
     torch.save(ckpt, tmp)
@@ -323,16 +325,57 @@ def train_step(policy: FlowMatchingPolicy, optimizer: torch.optim.Optimizer, sch
 _RUNTIME_KEYS = ("threads", "device", "checkpoint_every")
 
 
+def input_files(cfg: TrainConfig) -> list[str]:
+    """Every file ``cfg`` reads: demos, counterparts, pair indices, embeddings."""
+    files = list(cfg.original_files) + list(cfg.counterpart_files)
+    files += [f for f in (cfg.pair_index, cfg.validation_pairs, cfg.embeddings) if f]
+    return sorted(set(files))
+
+
+def input_digests(cfg: TrainConfig) -> dict[str, str]:
+    """{file name as configured: SHA-256 of its content} of :func:`input_files` (a missing
+    file digests as "missing"); a checkpoint resumes only on equal digests."""
+    import hashlib
+    out = {}
+    for f in input_files(cfg):
+        h = hashlib.sha256()
+        try:
+            with open(f, "rb") as fh:
+                for block in iter(lambda: fh.read(1 << 20), b""):
+                    h.update(block)
+            out[f] = h.hexdigest()
+        except FileNotFoundError:
+            out[f] = "missing"
+    return out
+
+
+def resume_mismatch(ckpt: dict, cfg: TrainConfig, digests: dict[str, str]) -> str | None:
+    """Why checkpoint ``ckpt`` cannot be resumed under ``cfg`` and these input digests (None: it can)."""
+    a = {k: v for k, v in ckpt["config"].items() if k not in _RUNTIME_KEYS}
+    b = {k: v for k, v in cfg.to_dict().items() if k not in _RUNTIME_KEYS}
+    if a != b:
+        return "config differs in " + ", ".join(sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k)))
+    old = ckpt.get("inputs") or {}
+    changed = sorted(f for f in set(old) | set(digests) if old.get(f) != digests.get(f))
+    if changed:
+        return "input files changed: " + ", ".join(changed)
+    return None
+
+
 def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None = None, resume: bool = True,
           embeddings: Mapping[str, np.ndarray] | None = None, embed_fn=None,
-          data: TrainingData | None = None) -> dict:
+          data: TrainingData | None = None, resume_finished: bool = True) -> dict:
     """Train (or resume) ``cfg`` into ``out_dir``; returns a summary dict.
 
     ``max_steps`` stops after that many total updates without changing the schedule
     (which always spans ``cfg.steps``), so a later call resumes.  ``resume`` continues
-    from ``out_dir/policy.pt`` when it exists (its config must match, except
-    threads / device / checkpoint_every).  ``embeddings`` (text -> vector) overrides
-    ``cfg.embeddings``; ``data`` reuses already-loaded demos.
+    from ``out_dir/policy.pt`` when it exists, was made under the same config (except
+    threads / device / checkpoint_every) and from input files with the same content
+    (:func:`input_digests`); otherwise training starts fresh (``summary["fresh_reason"]``
+    says why).  ``resume_finished=False`` also starts fresh over a checkpoint that has
+    all ``cfg.steps`` updates (the workflow: a finished job reruns only because something
+    it depends on changed).  ``embeddings`` (text -> vector) overrides ``cfg.embeddings``;
+    ``data`` reuses already-loaded demos.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -363,14 +406,18 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
 
     start = 0
     ckpt_path = out / CHECKPOINT
+    digests = input_digests(cfg)
+    fresh_reason = None
+    ckpt = None
     if resume and ckpt_path.exists():
         ckpt = load_checkpoint(ckpt_path)   # CPU: RNG states must stay CPU tensors
-        a = {k: v for k, v in ckpt["config"].items() if k not in _RUNTIME_KEYS}
-        b = {k: v for k, v in cfg.to_dict().items() if k not in _RUNTIME_KEYS}
-        if a != b:
-            diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-            raise ValueError(f"{ckpt_path} was trained with a different config (keys {diff}); "
-                             "use another out_dir or resume=False")
+        fresh_reason = resume_mismatch(ckpt, cfg, digests)
+        if fresh_reason is None and not resume_finished and int(ckpt["step"]) >= cfg.steps:
+            fresh_reason = "the checkpoint is finished and the job reran"
+        if fresh_reason is not None:
+            print(f"{ckpt_path}: not resumed ({fresh_reason}); training from scratch", flush=True)
+            ckpt = None
+    if ckpt is not None:
         policy.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         scheduler.load_state_dict(ckpt["scheduler"])
@@ -418,7 +465,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
 
     def checkpoint(step: int) -> None:
         save_checkpoint(ckpt_path, policy=policy, ema=ema, optimizer=optimizer, scheduler=scheduler, step=step,
-                        rng=_rng_state(gen, sampler), cfg=cfg, extra=extra)
+                        rng=_rng_state(gen, sampler), cfg=cfg, extra=extra, inputs=digests)
 
     end = cfg.steps if max_steps is None else min(cfg.steps, int(max_steps))
     new_log = not (out / LOG).exists()
@@ -447,4 +494,4 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
     elapsed = time.perf_counter() - t0
     return {"out_dir": str(out), "start_step": start, "end_step": max(end, start), "seconds": elapsed,
             "ms_per_step": 1000 * elapsed / max(1, end - start), "last": last,
-            "validation": val_rows[-1] if val_rows else None, **extra}
+            "validation": val_rows[-1] if val_rows else None, "fresh_reason": fresh_reason, **extra}
