@@ -98,3 +98,9 @@ eval:                    # perturbation-cell evaluation (LIBERO-PRO protocol, pa
   torch_threads: 1       # inference threads (1 is fastest for this small policy on 2 cores)
   threads: 1             # Snakemake threads per evaluation job
   mem_mb: 3000           # memory per evaluation job
+
+stats:                   # statistics of the paper tables and figures (paper App. I)
+  bootstrap: 1000        # hierarchical-bootstrap replicates B (seeds, then rollouts)
+  seed: 0                # bootstrap seed; each interval derives its own generator from it
+  alpha: 0.05            # intervals have coverage 1 - alpha (Wilson, Newcombe, bootstrap)
+  main_scale: 100        # data scale (% of demos) of the main tables

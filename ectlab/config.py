@@ -123,6 +123,11 @@ def _semantic_checks(cfg: dict) -> list[str]:
                 f"(give one count for all suites, or one per configured suite)"
             )
     tr = cfg["training"]
+    if cfg["eval"]["n_exec"] > tr["horizon"]:
+        problems.append(
+            f"config key 'eval.n_exec': {cfg['eval']['n_exec']} actions executed per chunk exceed the "
+            f"chunk length training.horizon={tr['horizon']}"
+        )
     if cfg["demos"]["n_per_task"] <= int(tr["heldout_per_task"]):
         problems.append(
             f"config key 'demos.n_per_task': {cfg['demos']['n_per_task']} demos leave none to train on "

@@ -235,3 +235,10 @@ def test_per_suite_task_counts_name_every_suite():
     assert n_tasks(validate_config({"tasks_per_suite": 4}), "goal") == 4
     with pytest.raises(ConfigError, match=r"config key 'tasks_per_suite': no count for suite\(s\) object"):
         validate_config({"suites": ["spatial", "object"], "tasks_per_suite": {"spatial": 2}})
+
+
+def test_n_exec_cannot_exceed_the_chunk_length():
+    with pytest.raises(ConfigError, match=r"config key 'eval.n_exec': 20 actions executed per chunk exceed "
+                                          r"the chunk length training.horizon=16"):
+        validate_config({"eval": {"n_exec": 20}})
+    assert validate_config({"eval": {"n_exec": 16}})["eval"]["n_exec"] == 16

@@ -128,3 +128,16 @@ def test_filmstrips(tmp_path, episodes):
                             cfg=RolloutConfig(horizon=12, settle_steps=2, n_exec=4, n_envs=2), upscale=2)
     assert len(paths) == 3 and all(p.exists() for p in paths)
     assert Image.open(paths[0]).size == (4 * 32 * 2, 32 * 2)
+
+
+def test_adapter_with_a_stored_table_rejects_an_unembedded_text():
+    """A text missing from the stored embeddings is an error naming it, not a model load."""
+    from ectlab.eval.rollout import FlowPolicyAdapter
+    ad = FlowPolicyAdapter(policy=None, embeddings={"put the bowl on the plate": np.zeros(384, np.float32)})
+    assert ad._lang(["put the bowl on the plate"]).shape == (1, 384)
+    with pytest.raises(KeyError, match="'open the drawer'"):
+        ad._lang(["put the bowl on the plate", "open the drawer"])
+    calls = []
+    ad = FlowPolicyAdapter(policy=None, embed=lambda ts: calls.append(ts) or np.ones((len(ts), 384)),
+                           embeddings={"a": np.zeros(384, np.float32)})
+    assert ad._lang(["a", "b"])[1].sum() == 384 and calls == [["b"]]

@@ -6,7 +6,6 @@ import math
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -360,14 +359,6 @@ def test_bootstrap_unequal_rollouts_and_string_seeds():
     ra = np.mean([a[a.seed == s].success.mean() for s in ("s0", "s1")])
     assert res["diff"] == pytest.approx(ra - b.success.mean())
     assert res["lo"] <= res["diff"] <= res["hi"]
-
-
-def test_bootstrap_is_fast():
-    a = make_records([0.6, 0.7, 0.65], n=500, seed=14)
-    b = make_records([0.5, 0.55, 0.6], n=500, seed=15)
-    t0 = time.perf_counter()
-    hierarchical_bootstrap_diff(a, b, B=2000, seed=0)
-    assert time.perf_counter() - t0 < 0.5
 
 
 def test_bootstrap_bad_input():

@@ -589,12 +589,18 @@ class FlowPolicyAdapter:
         self.policy = policy
         self.embed = embed
         self.cache: dict[str, np.ndarray] = dict(embeddings or {})
+        # a stored embedding table without an encoder is closed: a text it lacks is an error
+        # (the workflow embeds every delivered text up front), not a silent model load
+        self.closed = embeddings is not None and embed is None
         self.num_steps = num_steps
         self.seed = int(seed)
 
     def _lang(self, texts: list[str]) -> np.ndarray:
         missing = sorted({t for t in texts if t not in self.cache})
         if missing:
+            if self.closed:
+                raise KeyError(f"instruction(s) missing from the embeddings table: {missing!r} "
+                               "(rerun the embed_instructions rule over these episodes)")
             if self.embed is None:
                 from ..language import embed_texts
                 self.embed = embed_texts
