@@ -66,6 +66,7 @@ rule all:
         "results/tables/label_threeway.md",
         "results/tables/label_agreement.md",
         "results/tables/stress_probe.md",
+        "results/tables/probe_labels.md",
         paper_table_paths(),
         paper_figure_paths(),
     default_target: True

@@ -46,5 +46,6 @@ training:
 
 eval:
   episodes_per_task: 1
+  probe_episodes_per_rule: 1
   n_envs: 4
   horizon: 20

@@ -44,7 +44,7 @@ def test_every_output_exists(smoke_run):
               "tables/behaviour_labels.csv", "tables/behaviour_labels.md", "tables/validation.csv",
               "tables/validation.md", "figures/validation.png", "eval/replay/spatial.parquet",
               "tables/label_threeway.csv", "tables/label_agreement.csv", "tables/stress_probe.csv",
-              "tables/stress_probe.md"]:
+              "tables/stress_probe.md", "tables/probe_labels.csv", "tables/probe_labels.md"]:
         assert (r / p).is_file(), p
     stats = pd.read_csv(r / "tables/demo_stats.csv")
     assert len(stats) == 4 and (stats.successes == 3).all()      # 2 trained on + 1 held out
@@ -77,6 +77,11 @@ def test_every_output_exists(smoke_run):
     assert set(stress.suite) == {"object", "long"}
     per_model = stress.groupby(["arch", "method", "scale", "seed", "suite"])
     assert len(per_model) == 2 * len(models) and (per_model.k.sum() == per_model.n.first()).all()
+    probes = pd.read_csv(r / "tables/probe_labels.csv")     # first seed of each (arch, method) at 100%
+    assert len(probes.groupby(["arch", "method"])) == 4 and set(probes.suite) == {"spatial", "object", "goal", "long"}
+    per_rule = probes[~probes.rule.str.startswith("all")]
+    assert (per_rule[["correct", "near_correct", "source_retrieval", "other_task_retrieval", "collapse"]]
+            .sum(axis=1) == per_rule.n).all()
     oracle = pd.read_csv(r / "tables/oracle_check.csv")
     assert len(oracle) == 24 and (oracle.rate >= 0.9).all()
     pairs = pd.read_csv(r / "counterparts/pair_index.csv")

@@ -48,15 +48,23 @@ def oracle_table(rows):
     return out.reset_index(drop=True)
 
 
+def _embedding_table(paths) -> dict:
+    from ..language import load_embeddings
+    table: dict = {}
+    for p in [paths] if isinstance(paths, (str, Path)) else list(paths):
+        table.update(load_embeddings(p))
+    return table
+
+
 def evaluate_model(*, policy_path: str, episode_files, embeddings: str, out_path: str, model_info: dict,
                    n_envs: int, n_exec: int, settle_steps: int, horizon: dict | int | None,
                    terminate_on_success: bool = True,
                    torch_threads: int, seed: int) -> dict:
-    """Roll out one checkpoint on the stored episodes of one suite; write the parquet records."""
-    from ..language import load_embeddings
+    """Roll out one checkpoint on the stored episodes of one suite; write the parquet records.
+    ``embeddings``: one embeddings file or several (merged)."""
     from ..training.train import load_policy
     policy = load_policy_checked(policy_path, lambda p: load_policy(p, use_ema=True))
-    adapter = FlowPolicyAdapter(policy, embeddings=load_embeddings(embeddings), seed=seed)
+    adapter = FlowPolicyAdapter(policy, embeddings=_embedding_table(embeddings), seed=seed)
     eps = [e for p in episode_files for e in load_episodes(p)]
     cfg = RolloutConfig(horizon=horizon, n_exec=n_exec, settle_steps=settle_steps, n_envs=n_envs,
                         terminate_on_success=bool(terminate_on_success),

@@ -307,6 +307,98 @@ rule stress_table:
         "../scripts/stress_table.py"
 
 
+# ---- targeted probes (paper App. C): named perturbation rules, choice labels per rule
+def probe_jobs():
+    """The first seed of every (arch, method) at the main data scale (none if probes are off)."""
+    if not EVAL["probe_episodes_per_rule"]:
+        return []
+    seen, out = set(), []
+    for arch, method, scale, seed in training_jobs():
+        if scale == config["stats"]["main_scale"] and (arch, method) not in seen:
+            seen.add((arch, method))
+            out.append((arch, method, scale, seed))
+    return out
+
+
+def probe_paths():
+    return [f"results/probes/{a}/{m}/s{sc}/seed{sd}/{s}.parquet" for a, m, sc, sd in probe_jobs() for s in SUITES]
+
+
+rule probe_episodes:
+    """Stored targeted-probe episodes of one suite: every rule, every task."""
+    output:
+        "results/episodes/{suite}/probe.hdf5",
+    log:
+        "results/logs/eval_episodes/{suite}_probe.log",
+    threads: 1
+    resources:
+        mem_mb=1500,
+        runtime=30,
+    params:
+        code=code("probe_episodes.py"),
+        suite=lambda wc: wc.suite,
+        tasks=lambda wc: task_ids(wc.suite),
+        n=EVAL["probe_episodes_per_rule"],
+        seed=config["seed"],
+        image_size=config["sim"]["image_size"],
+        control_hz=config["sim"]["control_hz"],
+        physics_dt=config["sim"]["physics_dt"],
+    script:
+        "../scripts/probe_episodes.py"
+
+
+rule probe_eval:
+    """Roll out one model on one suite's targeted probes."""
+    input:
+        policy="results/models/{arch}/{method}/s{scale}/seed{seed}/policy.pt",
+        episodes=lambda wc: [f"results/episodes/{wc.suite}/probe.hdf5"],
+        embeddings=["results/language/embeddings.npz", "results/language/probe_embeddings.npz"],
+    output:
+        "results/probes/{arch}/{method}/s{scale}/seed{seed}/{suite}.parquet",
+    log:
+        "results/logs/probes/{arch}_{method}_s{scale}_seed{seed}_{suite}.log",
+    benchmark:
+        "results/benchmarks/probes/{arch}_{method}_s{scale}_seed{seed}_{suite}.tsv"
+    wildcard_constraints:
+        arch="prefix|cross",
+        method="standard|ect_data|ect_loss",
+        scale=r"\d+",
+        seed=r"\d+",
+    threads: EVAL["threads"]
+    resources:
+        mem_mb=EVAL["mem_mb"],
+        runtime=60,
+    params:
+        code=code("evaluate_model.py"),
+        model_info=lambda wc: {"arch": wc.arch, "method": wc.method, "scale": int(wc.scale), "seed": int(wc.seed)},
+        n_envs=EVAL["n_envs"],
+        n_exec=EVAL["n_exec"],
+        settle_steps=EVAL["settle_steps"],
+        terminate_on_success=EVAL["terminate_on_success"],
+        horizon=EVAL["horizon"],
+        torch_threads=EVAL["torch_threads"],
+        seed=config["seed"],
+    script:
+        "../scripts/evaluate_model.py"
+
+
+rule probe_table:
+    """Choice-label shares per model, suite and probe rule, with the retrieval-like share over
+    all rules and over the rules where the familiar behaviour is not valid."""
+    input:
+        probe_paths(),
+    output:
+        csv="results/tables/probe_labels.csv",
+        md="results/tables/probe_labels.md",
+    log:
+        "results/logs/probe_table.log",
+    params:
+        code=code("probe_table.py"),
+        trained_tasks={s: task_ids(s) for s in SUITES},
+    script:
+        "../scripts/probe_table.py"
+
+
 def video_dirs():
     """Filmstrip folders: the first seed of every method at 100% data, per architecture and suite."""
     seen, out = set(), []

@@ -41,6 +41,27 @@ rule embed_instructions:
         "../scripts/embed_instructions.py"
 
 
+rule embed_probe_instructions:
+    """The targeted probes' instruction texts, embedded apart from the main table so that
+    adding or changing probes never retrains a model."""
+    input:
+        lambda wc: [f"results/episodes/{s}/probe.hdf5" for s in SUITES],
+    output:
+        "results/language/probe_embeddings.npz",
+    log:
+        "results/logs/embed_probe_instructions.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    params:
+        code=code("embed_instructions.py"),
+        suites=SUITES,
+        tasks_per_suite={s: n_tasks(config, s) for s in SUITES},
+    script:
+        "../scripts/embed_instructions.py"
+
+
 rule data_subsets:
     """Nested, seeded per-task subsets of the original demos (25% in 50% in 100%)."""
     input:
