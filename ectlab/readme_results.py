@@ -27,7 +27,8 @@ FIGURE_DST = "docs/cell_success.png"
 # benchmark sub-folder (or file stem) -> stage shown in the time table
 STAGES = {"demos": "demonstrations", "counterparts": "counterparts", "train": "training",
           "eval": "evaluation rollouts", "eval_episodes": "stored episodes", "oracle": "oracle check",
-          "labels": "behaviour labels", "embed_instructions": "language embeddings"}
+          "labels": "behaviour labels", "embed_instructions": "language embeddings",
+          "stress": "stress-probe rollouts", "probes": "targeted-probe rollouts"}
 
 
 class ResultsMissing(FileNotFoundError):
@@ -55,14 +56,17 @@ def stage_seconds(bench_dir: Path) -> dict[str, tuple[int, float]]:
     return {k: (int(v[0]), float(v[1])) for k, v in out.items()}
 
 
-def results_section(results: str | Path, wall_minutes: float | None = None) -> str:
+def results_section(results: str | Path, wall_minutes: float | None = None, commit: str | None = None,
+                    note: str | None = None) -> str:
     """Markdown of the results section (without the markers)."""
     res = Path(results)
     tables = res / "tables"
     parts = []
     if wall_minutes is not None:
-        parts.append(f"Measured wall time of `snakemake -j2 all` on the default config, fresh clone, "
-                     f"2-core machine: **{wall_minutes:.0f} minutes** (venv set-up not included).")
+        at = f" at commit `{commit}`" if commit else ""
+        parts.append(f"Measured wall time of `snakemake -j2 all` on the default config, fresh clone{at}, "
+                     f"2-core machine: **{wall_minutes:.0f} minutes** (venv set-up not included)."
+                     + (f" {note}" if note else ""))
     secs = stage_seconds(res / "benchmarks")
     if secs:
         rows = ["| stage | jobs | job-minutes |", "|---|---|---|"]
@@ -79,6 +83,23 @@ def results_section(results: str | Path, wall_minutes: float | None = None) -> s
         parts.append("**Offline validation** (`results/tables/validation.md`; final EMA weights on the held-out "
                      "demos and their counterparts: held-out loss, open-loop chunk error, branch accuracy, "
                      "image reliance, vision probe in cm):\n\n" + _read(tables / "validation.md"))
+    if (tables / "label_threeway.md").exists():
+        parts.append("**Behaviour on the counterfactual cells** (`results/tables/label_threeway.md`; choice labels "
+                     "from simulator events: follows the changed requirement / retrieval-like / collapse):\n\n"
+                     + _read(tables / "label_threeway.md"))
+    if (tables / "stress_probe.md").exists():
+        parts.append("**Swap-and-shift stress probe** (`results/tables/stress_probe.md`; the first object grasped "
+                     "when the named object and another one are exchanged and the other shifted 10 cm):\n\n"
+                     + _read(tables / "stress_probe.md"))
+    if (tables / "probe_labels.csv").exists():
+        import pandas as pd
+
+        from .tables import to_markdown
+        pr = pd.read_csv(tables / "probe_labels.csv")
+        pr = pr[pr.rule.astype(str).str.startswith("all")]
+        parts.append("**Targeted probes** (`results/tables/probe_labels.md`, summary rows; per rule in the file): "
+                     "retrieval-like share over all rules and without the rules where the familiar behaviour "
+                     "stays valid:\n\n" + to_markdown(pr, floatfmt=".3f").strip())
     parts.append("**Oracle check** (`results/tables/oracle_check.md`; the instruction-parsing oracle on "
                  "the same stored episodes):\n\n" + _read(tables / "oracle_check.md"))
     if (res / FIGURE).exists():
@@ -107,8 +128,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--results", default="results")
     ap.add_argument("--readme", default="README.md")
     ap.add_argument("--wall-minutes", type=float, default=None)
+    ap.add_argument("--commit", default=None, help="the commit the run was made at")
+    ap.add_argument("--note", default=None, help="one sentence on the run's conditions")
     a = ap.parse_args(argv)
-    section = results_section(a.results, a.wall_minutes)
+    section = results_section(a.results, a.wall_minutes, a.commit, a.note)
     fig = Path(a.results) / FIGURE
     if fig.exists():
         dst = Path(a.readme).parent / FIGURE_DST
