@@ -208,10 +208,14 @@ rule label_table:
     output:
         csv="results/tables/behaviour_labels.csv",
         md="results/tables/behaviour_labels.md",
-        threeway_csv="results/tables/label_threeway.csv",
+        threeway_csv=report("results/tables/label_threeway.csv", caption="../report/label_threeway.rst",
+                            category="Tables", labels={"table": "label_threeway"}),
         threeway_md="results/tables/label_threeway.md",
-        agreement_csv="results/tables/label_agreement.csv",
+        threeway_tex="results/tables/label_threeway.tex",
+        agreement_csv=report("results/tables/label_agreement.csv", caption="../report/label_agreement.rst",
+                             category="Tables", labels={"table": "label_agreement"}),
         agreement_md="results/tables/label_agreement.md",
+        agreement_tex="results/tables/label_agreement.tex",
     log:
         "results/logs/label_table.log",
     params:
@@ -297,8 +301,10 @@ rule stress_table:
         records=stress_paths(),
         episodes=[f"results/episodes/{s}/stress.hdf5" for s in stress_suites()],
     output:
-        csv="results/tables/stress_probe.csv",
+        csv=report("results/tables/stress_probe.csv", caption="../report/stress_probe.rst", category="Tables",
+                   labels={"table": "stress_probe"}),
         md="results/tables/stress_probe.md",
+        tex="results/tables/stress_probe.tex",
     log:
         "results/logs/stress_table.log",
     params:
@@ -388,8 +394,10 @@ rule probe_table:
     input:
         probe_paths(),
     output:
-        csv="results/tables/probe_labels.csv",
+        csv=report("results/tables/probe_labels.csv", caption="../report/probe_labels.rst", category="Tables",
+                   labels={"table": "probe_labels"}),
         md="results/tables/probe_labels.md",
+        tex="results/tables/probe_labels.tex",
     log:
         "results/logs/probe_table.log",
     params:
