@@ -90,6 +90,7 @@ training:                # the flow-matching policies (paper Sec. 5.1, App. A, G
 eval:                    # perturbation-cell evaluation (LIBERO-PRO protocol, paper App. B)
   cells: [id, sem, obj, swap, task, env]   # sem/obj/env nuisance; swap/task counterfactual
   episodes_per_task: 10  # stored episodes per task and cell (paper: 50)
+  oracle_min_rate: 0.9   # oracle_check fails, naming suite and cell, below this oracle success (a broken cell)
   probe_episodes_per_rule: 5  # targeted probes (paper App. C rules) per task and rule, first seed of each method; 0 = off
   n_envs: 8              # envs stepped in lockstep, one batched policy call per replan
   n_exec: 8              # actions of a chunk executed open-loop before replanning

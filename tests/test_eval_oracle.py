@@ -48,3 +48,14 @@ def test_oracle_solves_every_cell_on_every_suite():
     assert details["parse_matches"].all()
     bad = details[~details["success"]]
     assert bad.empty, bad[["task", "cell", "instruction"]].to_string()
+
+
+def test_oracle_gate_names_the_broken_cells():
+    import pandas as pd
+
+    from ectlab.eval.pipeline import BrokenCellError, check_oracle
+    t = pd.DataFrame({"suite": ["goal", "goal", "spatial"], "cell": ["id", "swap", "task"], "n": [10, 10, 20],
+                      "successes": [10, 8, 17], "rate": [1.0, 0.8, 0.85]})
+    with pytest.raises(BrokenCellError, match=r"below 90% in: goal/swap 8/10 \(80%\), spatial/task 17/20 \(85%\)"):
+        check_oracle(t, 0.9)
+    check_oracle(t, 0.8)

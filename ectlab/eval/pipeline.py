@@ -56,6 +56,20 @@ def _embedding_table(paths) -> dict:
     return table
 
 
+class BrokenCellError(RuntimeError):
+    """An evaluation cell the oracle cannot solve (the message names suite, cell and rate)."""
+
+
+def check_oracle(table, min_rate: float) -> None:
+    """Raise :class:`BrokenCellError` naming every suite x cell whose oracle success rate is
+    below ``min_rate`` (paper App. B: a cell the oracle cannot solve is broken, not hard)."""
+    bad = table[table.rate < min_rate]
+    if len(bad):
+        items = ", ".join(f"{r.suite}/{r.cell} {int(r.successes)}/{int(r.n)} ({r.rate:.0%})" for r in bad.itertuples())
+        raise BrokenCellError(f"oracle success below {min_rate:.0%} in: {items}; these cells are broken "
+                              "(see results/tables/oracle_check.md and the episode generators in ectlab.eval.cells)")
+
+
 def evaluate_model(*, policy_path: str, episode_files, embeddings: str, out_path: str, model_info: dict,
                    n_envs: int, n_exec: int, settle_steps: int, horizon: dict | int | None,
                    terminate_on_success: bool = True,

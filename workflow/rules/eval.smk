@@ -84,6 +84,7 @@ rule oracle_check:
         "results/logs/oracle_check.log",
     params:
         code=code("oracle_check.py"),
+        min_rate=EVAL["oracle_min_rate"],
     script:
         "../scripts/oracle_check.py"
 

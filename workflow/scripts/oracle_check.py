@@ -7,7 +7,7 @@ sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
 
 import pandas as pd  # noqa: E402
 
-from ectlab.eval.pipeline import oracle_table  # noqa: E402
+from ectlab.eval.pipeline import BrokenCellError, check_oracle, oracle_table  # noqa: E402
 from ectlab.tables import to_markdown  # noqa: E402
 
 rows = pd.concat([pd.read_csv(p) for p in snakemake.input], ignore_index=True)
@@ -16,3 +16,9 @@ df.to_csv(snakemake.output.csv, index=False)
 with open(snakemake.output.md, "w", encoding="utf-8") as fh:
     fh.write(to_markdown(df, floatfmt=".3f"))
 print(df.to_string(index=False))
+try:
+    check_oracle(df, snakemake.params.min_rate)
+except BrokenCellError as exc:
+    print(f"ectlab: {exc}")
+    sys.__stderr__.write(f"ectlab: {exc}\n")
+    raise SystemExit(1)
