@@ -14,6 +14,7 @@ the language model.
 from __future__ import annotations
 
 import os
+import zipfile
 from functools import lru_cache
 from pathlib import Path
 from typing import Iterable
@@ -74,10 +75,17 @@ def save_embeddings(path: str | os.PathLike, texts: Iterable[str]) -> dict[str, 
 
 
 def load_embeddings(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Read a :func:`save_embeddings` file -> {exact text: (384,) float32}."""
-    with np.load(path, allow_pickle=False) as z:
-        texts = [str(t) for t in z["texts"]]
-        emb = np.asarray(z["embeddings"], dtype=np.float32)
+    """Read a :func:`save_embeddings` file -> {exact text: (384,) float32}; a missing,
+    corrupt or foreign file raises ValueError naming it."""
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"embeddings file not found: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            texts = [str(t) for t in z["texts"]]
+            emb = np.asarray(z["embeddings"], dtype=np.float32)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        raise ValueError(f"embeddings file is corrupt or not a save_embeddings() file: {path} "
+                         f"({type(e).__name__}: {e})") from e
     if len(texts) != len(emb):
         raise ValueError(f"{path}: {len(texts)} texts but {len(emb)} embeddings")
     return {t: emb[i] for i, t in enumerate(texts)}

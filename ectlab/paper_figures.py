@@ -264,14 +264,14 @@ def _draw_envelope(ax, mean: np.ndarray, r: np.ndarray, color, label: str, lim) 
 
 def _demo_paths(demo_files: Sequence[str], subsets: Mapping | None, scale: int) -> dict[str, dict]:
     """{task: {"suite", "goals", "paths": [(T, 3) EEF positions]}} of the training pool."""
-    import h5py
+    from .demos import open_demo_file
     pool = None
     if subsets is not None:
         pool = {os.path.normpath(k): set(v) for k, v in subsets.get(str(int(scale)), {}).items()}
     out = {}
     for p in sorted({os.path.normpath(os.fspath(p)) for p in demo_files}):
         keep = None if pool is None else pool.get(p)
-        with h5py.File(p, "r") as f:
+        with open_demo_file(p) as f:
             def s(v):
                 return v.decode() if isinstance(v, bytes) else str(v)
             task = s(f.attrs["task"])

@@ -763,7 +763,8 @@ def read_layouts(*, episode_files: Sequence = (), demo_files: Sequence = (), cou
     * transformed: the ``layout`` of every counterpart whose source demo is in that pool
       (and, with ``pair_index``, that the pair index lists).
     """
-    import h5py
+    from .demos import open_demo_file
+    from .eval.cells import open_episode_file
     if isinstance(subsets, (str, os.PathLike)):
         with open(subsets) as fh:
             subsets = json.load(fh)
@@ -778,7 +779,7 @@ def read_layouts(*, episode_files: Sequence = (), demo_files: Sequence = (), cou
         listed = {(os.path.basename(str(f)), str(d)) for f, d in zip(pi["counterpart_file"], pi["counterpart_demo"])}
     eps, orig, trans = [], [], []
     for p in sorted({_norm(p) for p in episode_files}):
-        with h5py.File(p, "r") as f:
+        with open_episode_file(p) as f:
             for name in sorted(f["episodes"].keys()):
                 g = f["episodes"][name]
                 eps.append({"suite": _attr(g.attrs["suite"]), "task": _attr(g.attrs["task"]),
@@ -786,7 +787,7 @@ def read_layouts(*, episode_files: Sequence = (), demo_files: Sequence = (), cou
                             "layout": _scene_layout(_attr(g.attrs["scene"]))})
     for p in sorted({_norm(p) for p in demo_files}):
         keep = None if pool is None else pool.get(p, pool.get(os.path.basename(p)))
-        with h5py.File(p, "r") as f:
+        with open_demo_file(p) as f:
             suite, task = _attr(f.attrs["suite"]), _attr(f.attrs["task"])
             for name in sorted(f["data"].keys(), key=lambda k: int(k.rsplit("_", 1)[-1])):
                 if keep is not None and name not in keep:
@@ -794,7 +795,7 @@ def read_layouts(*, episode_files: Sequence = (), demo_files: Sequence = (), cou
                 orig.append({"suite": suite, "task": task, "demo": name,
                              "layout": json.loads(_attr(f["data"][name].attrs["layout"]))})
     for p in sorted({_norm(p) for p in counterpart_files}):
-        with h5py.File(p, "r") as f:
+        with open_demo_file(p) as f:
             suite, task = _attr(f.attrs["suite"]), _attr(f.attrs["task"])
             src_file = _attr(f.attrs.get("source_file", ""))
             keep = None if pool is None else pool.get(src_file)

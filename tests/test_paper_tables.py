@@ -265,6 +265,7 @@ def _write_layout_files(root):
     for cell, y in (("id", 0.1), ("swap", -0.2)):
         p = root / f"{cell}.hdf5"
         with h5py.File(p, "w") as f:
+            f.attrs["kind"] = "ectlab_eval_episodes"
             for e in range(2):
                 g = f.create_group(f"episodes/ep_{e:06d}")
                 g.attrs.update(suite="spatial", task="spatial_00", cell=cell, episode=e, scene=scene(y + 0.01 * e))

@@ -391,3 +391,40 @@ def test_write_subsets_nested_and_capped(tmp_path):
     assert again == out
     other = write_subsets(paths, str(tmp_path / "u.json"), [100], demos_per_task=8, seed=4)
     assert other["100"] != out["100"]
+
+
+def test_non_finite_loss_stops_with_model_and_update(demo_dir, emb, tmp_path, monkeypatch):
+    import sys
+    T = sys.modules["ectlab.training.train"]         # the package re-exports the function train()
+    real = T.train_step
+
+    def poisoned(*args, **kw):
+        out = real(*args, **kw)
+        if args[-1] == 2:                      # the third update (0-based step 2)
+            out["loss"] = float("nan")
+        return out
+    monkeypatch.setattr(T, "train_step", poisoned)
+    cfg = cfg_for(demo_dir, steps=5, checkpoint_every=2)
+    with pytest.raises(T.NonFiniteLossError, match=r"non-finite training loss nan .* at update 3; stopped, the "
+                                                    r"last good checkpoint \(update 2\) is kept"):
+        train(cfg, tmp_path / "run", embeddings=emb)
+    assert load_checkpoint(tmp_path / "run" / "policy.pt")["step"] == 2
+    assert pd.read_csv(tmp_path / "run" / "log.csv")["step"].tolist() == [1, 2]
+
+
+def test_corrupt_inputs_are_named_by_path(demo_dir, emb, tmp_path):
+    import shutil
+
+    from ectlab.demos import DemoFileError
+    from ectlab.language import load_embeddings
+    d = tmp_path / "demos"
+    shutil.copytree(demo_dir, d)
+    bad = files(d)[1]
+    with open(bad, "r+b") as f:
+        f.truncate(2000)
+    with pytest.raises(DemoFileError, match=f"corrupt or not HDF5: {bad}"):
+        train(cfg_for(d, steps=1), tmp_path / "run", embeddings=emb)
+    npz = tmp_path / "embeddings.npz"
+    npz.write_bytes(b"PK\x03\x04 not really a zip")
+    with pytest.raises(ValueError, match=f"embeddings file is corrupt .*: {npz}"):
+        load_embeddings(npz)

@@ -791,8 +791,9 @@ def _goal_tuple(x) -> tuple:
     return tuple(tuple(g) for g in x)
 
 
-def load_episodes(path: str | os.PathLike) -> list[Episode]:
-    """Read :func:`save_episodes`' file; a missing or malformed file raises EpisodeFileError."""
+def open_episode_file(path: str | os.PathLike) -> h5py.File:
+    """Open a :func:`save_episodes` file read-only; a missing, corrupt or foreign file raises
+    EpisodeFileError naming it."""
     path = Path(path)
     if not path.exists():
         raise EpisodeFileError(f"episode file not found: {path}")
@@ -800,9 +801,15 @@ def load_episodes(path: str | os.PathLike) -> list[Episode]:
         f = h5py.File(path, "r")
     except OSError as e:
         raise EpisodeFileError(f"episode file is corrupt or not HDF5: {path} ({e})") from e
-    with f:
-        if f.attrs.get("kind") != "ectlab_eval_episodes" or "episodes" not in f:
-            raise EpisodeFileError(f"not an ectlab episode file: {path}")
+    if f.attrs.get("kind") != "ectlab_eval_episodes" or "episodes" not in f:
+        f.close()
+        raise EpisodeFileError(f"not an ectlab episode file: {path}")
+    return f
+
+
+def load_episodes(path: str | os.PathLike) -> list[Episode]:
+    """Read :func:`save_episodes`' file; a missing or malformed file raises EpisodeFileError."""
+    with open_episode_file(path) as f:
         out = []
         for name in sorted(f["episodes"].keys()):
             g = f["episodes"][name]

@@ -38,6 +38,12 @@ from ..policy.normalization import NormStats
 from .augment import camera_dropout, color_jitter, random_shift
 
 
+def _open_demo(path):
+    """A demo or counterpart file, read-only; a missing or corrupt one raises DemoFileError naming it."""
+    from ..demos import open_demo_file
+    return open_demo_file(path)
+
+
 @dataclass(frozen=True)
 class DemoInfo:
     """One loaded demo: its file (as given), name, instruction, and rows [start, start + length)."""
@@ -103,7 +109,7 @@ class DemoDataset:
         img_shape = None
         self.file_attrs: dict[str, dict] = {}
         for k in order:
-            with h5py.File(k, "r") as f:
+            with _open_demo(k) as f:
                 if "data" not in f:
                     raise ValueError(f"{shown[k]}: no 'data' group (not a demo file)")
                 fa = {a: _attr_str(f.attrs[a]) for a in ("suite", "task", "instruction", "env_args") if a in f.attrs}
@@ -144,7 +150,7 @@ class DemoDataset:
         for k in order:
             if k not in by_file:
                 continue
-            with h5py.File(k, "r") as f:
+            with _open_demo(k) as f:
                 for (_, n, instr, suite, task, T) in by_file[k]:
                     g = f["data"][n]
                     for key, dst in zip(CAMERA_KEYS, (self.agentview, self.wrist)):

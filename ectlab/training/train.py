@@ -126,10 +126,9 @@ class TrainingData:
 
 
 def _demo_names(path: str) -> list[str]:
-    import h5py
-
+    from ..demos import open_demo_file
     from .dataset import demo_sort_key
-    with h5py.File(path, "r") as f:
+    with open_demo_file(path) as f:
         return sorted(f["data"].keys(), key=demo_sort_key)
 
 
@@ -325,6 +324,10 @@ def train_step(policy: FlowMatchingPolicy, optimizer: torch.optim.Optimizer, sch
 _RUNTIME_KEYS = ("threads", "device", "checkpoint_every")
 
 
+class NonFiniteLossError(FloatingPointError):
+    """Training produced a NaN or infinite loss (the message names the model and the update)."""
+
+
 def input_files(cfg: TrainConfig) -> list[str]:
     """Every file ``cfg`` reads: demos, counterparts, pair indices, embeddings."""
     files = list(cfg.original_files) + list(cfg.counterpart_files)
@@ -480,6 +483,13 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
                                           cfg.wrist_dropout), device)
             last = {"step": step + 1, **train_step(policy, optimizer, scheduler, ema, batch, loss_fn, gen,
                                                    cfg.grad_clip, step)}
+            if not (math.isfinite(last["loss"]) and math.isfinite(last["grad_norm"])):
+                logf.flush()
+                kept = int(load_checkpoint(ckpt_path)["step"]) if ckpt_path.exists() else None
+                raise NonFiniteLossError(
+                    f"{out}: non-finite training loss {last['loss']} (grad norm {last['grad_norm']}) at update "
+                    f"{step + 1}; stopped, " + (f"the last good checkpoint (update {kept}) is kept in {ckpt_path}"
+                                               if kept is not None else "no checkpoint was written yet"))
             writer.writerow([last[k] for k in LOG_FIELDS])
             if cfg.validate_every and (step + 1) % cfg.validate_every == 0 and step + 1 < cfg.steps:
                 run_validation(step + 1)

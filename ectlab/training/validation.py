@@ -37,7 +37,7 @@ import os
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
-import h5py
+from ..demos import open_demo_file
 import numpy as np
 import torch
 
@@ -138,7 +138,7 @@ def first_frames(files: Sequence[str], names: Sequence[Sequence[str]]) -> FirstF
     """Read only what the vision probe needs: frame 0 and the layout of every named demo."""
     imgs, tasks, lays = [], [], []
     for f, ns in zip(files, names):
-        with h5py.File(f, "r") as h:
+        with open_demo_file(f) as h:
             for n in ns:
                 g = h["data"][n]
                 imgs.append(np.asarray(g["obs"][CAMERA_KEYS[0]][0]))
@@ -171,7 +171,7 @@ def _rows_batch(ds: DemoDataset, rows: np.ndarray) -> dict:
 def _layout_xy(ds: DemoDataset, demo: int) -> tuple[str, np.ndarray] | None:
     """(task, flattened planar positions of the demo's initial layout), None without one."""
     d = ds.demos[demo]
-    with h5py.File(d.file, "r") as f:
+    with open_demo_file(d.file) as f:
         lay = _parse_layout(f["data"][d.name].attrs.get("layout"))
     return None if lay is None else (d.task, lay)
 
