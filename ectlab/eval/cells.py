@@ -566,7 +566,10 @@ def _dest_goals(obj: str, scene: Scene):
     return out
 
 
-def _task_options_goal(spec, base):
+def goal_options(spec, base) -> list[tuple[str, tuple]]:
+    """Goal: every goal of the scene not among the ten demonstrated ones (objects x
+    destinations, and pushes of pushable objects), with the field it changes relative to the
+    source: ``R_g1`` verb, ``R_g2`` object, ``R_g3`` destination, ``R_g4`` several."""
     _, trained = family_pairs(spec)
     trained_goals = {g for gs in trained for g in gs}
     universe = []
@@ -590,6 +593,11 @@ def _task_options_goal(spec, base):
         else:
             rule = "R_g4"            # several fields
         out.append((rule, (g,)))
+    return out
+
+
+def _task_options_goal(spec, base):
+    out = goal_options(spec, base)
     close = [o for o in out if o[0] in ("R_g1", "R_g2", "R_g3")]
     return close or out
 

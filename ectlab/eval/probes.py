@@ -35,7 +35,7 @@ import numpy as np
 from ..seeding import derive_seed
 from ..tasks.suites import get_task
 from . import instructions as lang
-from .cells import (SPATIAL_MARGIN, Episode, _with_pos, base_scene, family_pairs,
+from .cells import (SPATIAL_MARGIN, Episode, _with_pos, base_scene, goal_options,
                     initial_state, invalid_reason, requirement_change, task_options, task_text, training_instructions)
 
 PROBE_RULES = {
@@ -51,33 +51,6 @@ MIN_CHANGE = 0.05            # m: the changed requirement must move the target a
 SPATIAL_RELATIONS = ("next to the plate", "next to the basket", "farthest from the plate",
                      "farthest from the basket", "at the center of the table", "between the plate and the basket",
                      "in front of the cabinet", "next to the cabinet", "closest to the plate", "closest to the basket")
-
-
-def _goal_options_all(spec, base) -> list[tuple[str, tuple]]:
-    """Goal: every new goal of the scene with its rule (R_g1..R_g4, not only the closest)."""
-    import ectlab.eval.cells as C
-    _, trained = family_pairs(spec)
-    trained_goals = {g for gs in trained for g in gs}
-    src = spec.goals[0]
-    out = []
-    for o in base.objects:
-        universe = C._dest_goals(o.name, base) + ([("at", o.name, "table_center")] if o.type in C.PUSHABLE else [])
-        for g in universe:
-            if g in trained_goals:
-                continue
-            same_obj = src[0] != "open" and g[1] == src[1]
-            same_dest = src[0] in ("on", "in") and g[0] == src[0] and g[2] == src[2]
-            same_verb = (src[0] == "at") == (g[0] == "at") and src[0] != "open"
-            if same_obj and same_verb:
-                rule = "R_g3"
-            elif same_dest:
-                rule = "R_g2"
-            elif not same_verb and (same_obj or src[0] == "open"):
-                rule = "R_g1"
-            else:
-                rule = "R_g4"
-            out.append((rule, (g,)))
-    return out
 
 
 def _spatial_relation_options(spec, base, same: bool) -> list[tuple[str, tuple]]:
@@ -117,7 +90,6 @@ def probe_options(spec, base, rule: str) -> list[tuple[str, tuple, object]]:
         return [(lang.render_instruction((("on", o.name, dest),), nps, base, "pick_place"), (("on", o.name, dest),),
                  base) for o in base.objects if o.type != "bowl"]
     if rule == "R_o1":
-        import ectlab.eval.cells as C
         g = spec.goals[0]
         out = []
         for o in base.objects:
@@ -133,7 +105,7 @@ def probe_options(spec, base, rule: str) -> list[tuple[str, tuple, object]]:
                  _with_pos(base, {g[1]: (p[0] + SHIFT * np.cos(a), p[1] + SHIFT * np.sin(a))}))
                 for a in np.arange(16) * (2 * np.pi / 16)]
     if suite == "goal":
-        opts = _goal_options_all(spec, base)
+        opts = goal_options(spec, base)
     else:
         opts = task_options(spec, base)
     return [(task_text(spec, gs, base), gs, base) for r, gs in opts if r == rule]
