@@ -67,6 +67,7 @@ rule all:
         "results/tables/label_agreement.md",
         "results/tables/stress_probe.md",
         "results/tables/probe_labels.md",
+        ["results/tables/external_policies.md"] if config["external_policies"] else [],
         paper_table_paths(),
         paper_figure_paths(),
     default_target: True

@@ -13,6 +13,9 @@ tasks_per_suite:         # the first N tasks of each suite (1..10; one count for
   spatial: 2
   goal: 5                # five Goal tasks, so that the Task cell's new instructions recombine
                          # trained objects (bowl, mug, cube, can) and destinations (plate, basket)
+external_policies: []    # your own policies on every stored episode, e.g.
+                         # - {name: oracle, factory: "ectlab.eval.external:oracle_policy"}
+                         # (rule evaluate_external; results/tables/external_policies.{csv,md})
 
 sim:
   image_size: 64         # square camera resolution in pixels (16..256)

@@ -10,6 +10,8 @@ suites:                  # task suites to run (any of: spatial, object, goal, lo
   - goal
   - long
 tasks_per_suite: 1       # only the first task of each suite
+external_policies:       # the privileged oracle through the bring-your-own-policy interface
+  - {name: oracle, factory: "ectlab.eval.external:oracle_policy"}
 
 sim:
   image_size: 32         # square camera resolution in pixels (16..256)

@@ -82,6 +82,8 @@ def test_every_output_exists(smoke_run):
     per_rule = probes[~probes.rule.str.startswith("all")]
     assert (per_rule[["correct", "near_correct", "source_retrieval", "other_task_retrieval", "collapse"]]
             .sum(axis=1) == per_rule.n).all()
+    ext = pd.read_csv(r / "tables/external_policies.csv")   # smoke.yaml runs the oracle through the BYO interface
+    assert set(ext.policy) == {"oracle"} and len(ext) == 4 * 6 and (ext.n == 1).all()
     oracle = pd.read_csv(r / "tables/oracle_check.csv")
     assert len(oracle) == 24 and (oracle.rate >= 0.9).all()
     pairs = pd.read_csv(r / "counterparts/pair_index.csv")

@@ -408,6 +408,56 @@ rule probe_table:
         "../scripts/probe_table.py"
 
 
+# ---- bring your own policy (ectlab.eval.external): config external_policies
+EXTERNAL = {p["name"]: p for p in config["external_policies"]}
+
+
+def external_paths():
+    return [f"results/eval/external/{n}/{s}.parquet" for n in EXTERNAL for s in SUITES]
+
+
+rule evaluate_external:
+    """Roll out one configured external policy on the stored episodes of one suite."""
+    input:
+        episodes=lambda wc: [episode_path(wc.suite, c) for c in EVAL["cells"]],
+    output:
+        "results/eval/external/{name}/{suite}.parquet",
+    log:
+        "results/logs/eval/external_{name}_{suite}.log",
+    benchmark:
+        "results/benchmarks/eval/external_{name}_{suite}.tsv"
+    threads: EVAL["threads"]
+    resources:
+        mem_mb=EVAL["mem_mb"],
+        runtime=120,
+    params:
+        code=code("evaluate_external.py"),
+        policy=lambda wc: EXTERNAL[wc.name]["factory"],
+        kwargs=lambda wc: dict(EXTERNAL[wc.name].get("kwargs") or {}),
+        n_envs=EVAL["n_envs"],
+        n_exec=EVAL["n_exec"],
+        settle_steps=EVAL["settle_steps"],
+        terminate_on_success=EVAL["terminate_on_success"],
+        horizon=EVAL["horizon"],
+    script:
+        "../scripts/evaluate_external.py"
+
+
+rule external_table:
+    """Success per external policy, suite and cell (Wilson 95%) and its retrieval-like choices."""
+    input:
+        external_paths(),
+    output:
+        csv="results/tables/external_policies.csv",
+        md="results/tables/external_policies.md",
+    log:
+        "results/logs/external_table.log",
+    params:
+        code=code("external_table.py"),
+    script:
+        "../scripts/external_table.py"
+
+
 def video_dirs():
     """Filmstrip folders: the first seed of every method at 100% data, per architecture and suite."""
     seen, out = set(), []
