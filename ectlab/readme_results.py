@@ -87,10 +87,16 @@ def results_section(results: str | Path, wall_minutes: float | None = None, comm
         parts.append("**Behaviour on the counterfactual cells** (`results/tables/label_threeway.md`; choice labels "
                      "from simulator events: follows the changed requirement / retrieval-like / collapse):\n\n"
                      + _read(tables / "label_threeway.md"))
-    if (tables / "stress_probe.md").exists():
-        parts.append("**Swap-and-shift stress probe** (`results/tables/stress_probe.md`; the first object grasped "
-                     "when the named object and another one are exchanged and the other shifted 10 cm):\n\n"
-                     + _read(tables / "stress_probe.md"))
+    if (tables / "stress_probe.csv").exists():
+        import pandas as pd
+
+        from .tables import to_markdown
+        st = pd.read_csv(tables / "stress_probe.csv")
+        st = (st.pivot_table(index=["suite", "arch", "method", "scale"], columns="choice", values="k", aggfunc="sum")
+                .fillna(0).astype(int).reset_index())
+        parts.append("**Swap-and-shift stress probe** (`results/tables/stress_probe.md`; rollouts by the first "
+                     "object grasped, pooled over seeds, when the named object and another one are exchanged and "
+                     "the other, now in the source-bound slot, is shifted 10 cm):\n\n" + to_markdown(st).strip())
     if (tables / "probe_labels.csv").exists():
         import pandas as pd
 
