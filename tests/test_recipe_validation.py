@@ -269,11 +269,11 @@ def test_standard_models_are_validated_on_counterpart_families(data, tmp_path):
 
 def test_recipe_registry_and_study_table():
     from ectlab.config import validate_config
-    from ectlab.recipe_study import RECIPES, study_table
+    from ectlab.recipe_study import DATA_VARIANTS, RECIPES, study_table
     for name, r in RECIPES.items():             # every recipe is a valid config recipe
         pol = {k: list(v) if isinstance(v, tuple) else v for k, v in r["policy"].items()}
         validate_config({"training": {"recipe": {"policy": pol, "train": r["train"]}}})
-        assert r["data"] in ("default", "dart"), name
+        assert r["data"] == "default" or r["data"] in DATA_VARIANTS, name
     # the adopted default is the recipe study's winner
     assert validate_config({})["training"]["recipe"] == {
         "policy": {"proprio_features": ["gripper_qpos"]}, "train": {"wrist_dropout": 0.5}}
