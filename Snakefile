@@ -70,4 +70,5 @@ rule all:
         ["results/tables/external_policies.md"] if config["external_policies"] else [],
         paper_table_paths(),
         paper_figure_paths(),
+        "results/tables/provenance.json",
     default_target: True

@@ -2,8 +2,10 @@
 run that finds nothing to do (only changed stages rerun)."""
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import h5py
@@ -23,12 +25,16 @@ def _run(cwd, *args, timeout=1800, env_extra=None):
     return subprocess.run([SNAKEMAKE, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
 
 
+def _copy_workflow(d: Path) -> Path:
+    shutil.copy(REPO / "Snakefile", d / "Snakefile")
+    for sub in ("workflow", "config", "profiles"):
+        shutil.copytree(REPO / sub, d / sub)
+    return d
+
+
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
-    d = tmp_path_factory.mktemp("e2e")
-    shutil.copy(REPO / "Snakefile", d / "Snakefile")
-    shutil.copytree(REPO / "workflow", d / "workflow")
-    shutil.copytree(REPO / "config", d / "config")
+    d = _copy_workflow(tmp_path_factory.mktemp("e2e"))
     res = _run(d, "-j2", "all", "--configfile", "config/smoke.yaml")
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-4000:]
     return d
@@ -125,3 +131,49 @@ def test_library_edit_reruns_exactly_the_jobs_that_import_it(smoke_run, tmp_path
     assert "rule evaluate_replay:" in out and "paper_table_five_cell" in out
     for rule in ("train", "evaluate", "demos", "counterparts", "eval_episodes", "labels"):
         assert f"rule {rule}:" not in out, rule
+
+
+def _kill_during(cwd: Path, rule: str, delay: float = 1.5, timeout: float = 1200) -> str:
+    """Start ``snakemake -j2 all`` on the smoke config, wait until it launches a job of
+    ``rule``, let that job run ``delay`` seconds, then SIGKILL the whole process group
+    (Snakemake and every job).  Returns the log up to the kill."""
+    env = dict(os.environ)
+    env.pop("MUJOCO_GL", None)
+    proc = subprocess.Popen([SNAKEMAKE, "-j2", "all", "--configfile", "config/smoke.yaml"], cwd=cwd, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    lines, t0 = [], time.time()
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            if line.strip() == f"rule {rule}:" or line.strip().startswith(f"localrule {rule}:"):
+                time.sleep(delay)
+                break
+            assert time.time() - t0 < timeout, f"no {rule} job started"
+        else:
+            raise AssertionError(f"the run ended before a {rule} job started:\n{''.join(lines)[-3000:]}")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    return "".join(lines)
+
+
+def test_kill9_during_counterparts_training_and_evaluation_is_survived(smoke_run, tmp_path):
+    """kill -9 of Snakemake and all its jobs during counterpart replay, then during
+    training, then during evaluation; after `snakemake --unlock` a plain rerun of
+    `snakemake -j2 all` (the workflow profile reruns incomplete jobs) finishes the run, and
+    every table is byte-identical to the uninterrupted smoke run's."""
+    d = _copy_workflow(tmp_path / "killed")
+    for rule in ("counterparts", "train", "evaluate"):
+        _kill_during(d, rule)
+        assert _run(d, "--unlock", "--configfile", "config/smoke.yaml").returncode == 0
+        plan = _run(d, "-n", "all", "--configfile", "config/smoke.yaml")
+        out = plan.stdout + plan.stderr
+        assert plan.returncode == 0, out[-3000:]
+        assert f"rule {rule}:" in out, f"the kill during {rule} left no {rule} work to redo"
+    res = _run(d, "-j2", "all", "--configfile", "config/smoke.yaml")
+    assert res.returncode == 0, (res.stdout + res.stderr)[-4000:]
+    ref = sorted(p.relative_to(smoke_run) for p in (smoke_run / "results/tables").rglob("*") if p.is_file())
+    got = sorted(p.relative_to(d) for p in (d / "results/tables").rglob("*") if p.is_file())
+    assert got == ref
+    differ = [str(p) for p in ref if (d / p).read_bytes() != (smoke_run / p).read_bytes()]
+    assert not differ, differ

@@ -433,7 +433,9 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
         (out / LOG).unlink()
 
     _write_json(out / "config.json", cfg.to_dict())
+    from ..provenance import provenance, repo_constraints
     _write_json(out / "versions.json", {
+        **provenance(repo_constraints()),
         "packages": package_versions(), "python": sys.version.split()[0], "platform": platform.platform(),
         "device": str(device), "threads": torch.get_num_threads(),
         "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),

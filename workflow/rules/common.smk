@@ -3,6 +3,7 @@
 
 from ectlab.code_digest import script_digest as _script_digest
 from ectlab.config import n_tasks
+from ectlab.provenance import environment_sha256 as _environment_sha256
 from ectlab.seeding import derive_seed
 from ectlab.tasks.suites import task_names
 

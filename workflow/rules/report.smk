@@ -139,3 +139,17 @@ rule figures_all:
     """Target: every paper figure (PNG, PDF)."""
     input:
         paper_figure_paths(),
+
+
+rule provenance:
+    """The lock the tables were made with: the installed environment's hash and whether it
+    meets constraints.txt (ectlab.provenance); reruns when the environment changes."""
+    output:
+        "results/tables/provenance.json",
+    log:
+        "results/logs/provenance.log",
+    params:
+        code=code("write_provenance.py"),
+        environment=_environment_sha256(),
+    script:
+        "../scripts/write_provenance.py"
