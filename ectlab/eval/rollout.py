@@ -292,11 +292,14 @@ class EpisodeRunner:
                     self.first_pull = (self.t, c)
                     break
 
-    def _observe(self) -> dict:
+    def observe(self) -> dict:
+        """The current observation, both cameras rendered."""
         self.env.render_enabled = True
         obs = self.env.observe()
         self.env.render_enabled = False
         return obs
+
+    _observe = observe
 
     @property
     def done(self) -> bool:
