@@ -46,13 +46,16 @@ from ..tasks.suites import SUITES, get_task
 #: Every text the instruction language renders (training wording, ``sem`` paraphrases,
 #: ``task`` instructions) uses lowercase letters, spaces and commas (tested).
 INSTRUCTION_CHARSET = string.ascii_letters + string.digits + " ,.;:'-!?"
-#: Longest instruction the observation space admits (the longest rendered text is about
-#: half of it; tested over every task and cell).
+#: Longest instruction the observation space admits; the longest text the instruction
+#: language renders has about 90 characters (tested over every task, cell and probe rule).
 INSTRUCTION_MAX_LENGTH = 256
-#: Tolerance on joint-limit bounds of the proprioception: MuJoCo's joint limits are soft
-#: constraints, which contacts can push a little past the range.
-JOINT_LIMIT_TOL = 0.05      # rad, arm joints
-FINGER_LIMIT_TOL = 0.005    # m, gripper opening
+#: Widening of the joint-range bounds of the proprioception. MuJoCo's joint limits are soft
+#: constraints that the position servos and contacts push past: over random saturating
+#: (+-1) action episodes the arm joints overshot their ranges by up to 0.18 rad and the
+#: gripper opening by up to 0.04 m. The bounds add a quarter turn per arm joint and the
+#: gripper's full opening, so every reachable value lies inside (tested).
+JOINT_LIMIT_TOL = np.pi / 2               # rad, arm joints
+FINGER_LIMIT_TOL = 2 * robot.FINGER_MAX   # m, gripper opening
 OPTION_KEYS = ("cell", "episode")
 MAX_EPISODE_INDEX = 2 ** 31 - 1
 
@@ -131,7 +134,7 @@ class EctlabTaskEnv(gym.Env):
                  protocol: str = "fixed", master_seed: int = 0, render_mode: str | None = None):
         if suite not in SUITES:
             raise ValueError(f"unknown suite {suite!r}; known: {list(SUITES)}")
-        self.spec_task = get_task(suite, task)          # KeyError naming the known tasks
+        self.task_spec = get_task(suite, task)          # KeyError naming the known tasks
         _check_cell(cell)
         if protocol not in PROTOCOLS:
             raise ValueError(f"unknown protocol {protocol!r}; known: {list(PROTOCOLS)}")
