@@ -1,5 +1,6 @@
 """Training: in-memory demo dataset, samplers for standard / ECT data / ECT loss,
-the ECT pair loss, the training loop with bit-exact CPU resume, and nested subsets."""
+natural pairs (original data + ECT loss), the ECT pair loss, the training loop with
+bit-exact CPU resume, and nested subsets."""
 from __future__ import annotations
 
 import os as _os
@@ -13,15 +14,17 @@ if "torch" not in _sys.modules:
     _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from .augment import random_shift
-from .config import MODES, TrainConfig, debug_config
+from .config import MODES, PAIRED_MODES, TrainConfig, debug_config
 from .dataset import DemoDataset, DemoInfo, batch_to
 from .losses import LossOutput, ect_pair_loss, standard_loss
 from .samplers import IndependentSampler, PairSampler, aligned_timestep, read_pair_index
+from .natural_pairs import build_natural_pairs, linear_time_warp, write_natural_pairs
 from .subsets import nested_subsets
 from .train import (EMA, TrainingData, build_training_data, load_checkpoint, load_policy, lr_factor, train_step,
                     save_checkpoint, train)
 
-__all__ = ["random_shift", "MODES", "TrainConfig", "debug_config", "DemoDataset", "DemoInfo", "batch_to",
-           "LossOutput", "ect_pair_loss", "standard_loss", "IndependentSampler", "PairSampler", "aligned_timestep",
-           "read_pair_index", "nested_subsets", "EMA", "TrainingData", "build_training_data", "load_checkpoint",
-           "load_policy", "lr_factor", "save_checkpoint", "train", "train_step"]
+__all__ = ["random_shift", "MODES", "PAIRED_MODES", "TrainConfig", "debug_config", "DemoDataset", "DemoInfo",
+           "batch_to", "LossOutput", "ect_pair_loss", "standard_loss", "IndependentSampler", "PairSampler",
+           "aligned_timestep", "read_pair_index", "build_natural_pairs", "linear_time_warp", "write_natural_pairs",
+           "nested_subsets", "EMA", "TrainingData", "build_training_data", "load_checkpoint", "load_policy",
+           "lr_factor", "save_checkpoint", "train", "train_step"]

@@ -62,6 +62,21 @@ def aligned_timestep(t_src: np.ndarray, len_src: np.ndarray, len_cp: np.ndarray)
     return np.floor(prog * (np.asarray(len_cp, dtype=np.float64) - 1.0) + 0.5).astype(np.int64)
 
 
+def _check_warp(row, r: int, len_src: int, len_cp: int) -> None:
+    """Validate a pair row's optional time-warp columns against the loaded demo lengths."""
+    warp = getattr(row, "time_warp", "")
+    warp = "" if pd.isna(warp) else str(warp)
+    if warp not in ("", "linear"):
+        raise ValueError(f"pair row {r}: unknown time_warp {warp!r} (only 'linear')")
+    for col, have in (("source_length", len_src), ("counterpart_length", len_cp)):
+        want = getattr(row, col, "")
+        if not pd.isna(want) and str(want) != "" and int(want) != int(have):
+            demo, file = ((row.source_demo, row.source_file) if col == "source_length"
+                          else (row.counterpart_demo, row.counterpart_file))
+            raise ValueError(f"pair row {r}: {col} = {want} but {demo} of {file} has {int(have)} timesteps "
+                             f"(stale pair index?)")
+
+
 class PairSampler:
     """Matched (original, counterpart) pairs for the ECT loss.
 
@@ -76,9 +91,14 @@ class PairSampler:
     uniformly over all source timesteps of all pairs (a pair is drawn with probability
     proportional to its source length, which makes the sources' marginal match
     independent sampling of the originals); the counterpart timestep follows by
-    normalised progress (:func:`aligned_timestep`).  Every index row is one element of
+    normalised progress (:func:`aligned_timestep`, a linear time warp: first frame to first
+    frame, last to last).  Every index row is one element of
     the pair set E, so a source with k counterparts (e.g. mirror_x and mirror_y) is drawn
     k times as often as a source with one.
+
+    Optional columns (written by :mod:`ectlab.training.natural_pairs`): ``source_length`` /
+    ``counterpart_length`` must equal the loaded demos' lengths (else ``ValueError``: the
+    index is stale), and ``time_warp`` must be empty or ``"linear"`` (the only warp).
     """
 
     def __init__(self, pair_index: pd.DataFrame | str | os.PathLike, dataset: DemoDataset, batch_size: int,
@@ -99,6 +119,7 @@ class PairSampler:
                 raise ValueError(f"pair row {r}: {row.source_demo} and {row.counterpart_demo} have different "
                                  f"instructions ({dataset.demos[s].instruction!r} vs "
                                  f"{dataset.demos[c].instruction!r})")
+            _check_warp(row, r, dataset.demo_length[s], dataset.demo_length[c])
             src.append(s)
             cp.append(c)
             kept.append(r)
