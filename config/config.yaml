@@ -68,6 +68,12 @@ training:                # the flow-matching policies (paper Sec. 5.1, App. A, G
     - {arch: prefix, method: standard, scale: 25, seeds: [0]}
     - {arch: cross, method: standard, scale: 100, seeds: [0]}           # GR00T-like family
     - {arch: cross, method: ect_data, scale: 100, seeds: [0]}
+                         # method original_ect_loss ("original data + ECT loss", paper Sec. 5.3) is
+                         # not in this grid: the LIBERO-analog tasks hold no natural pairs (one
+                         # instruction, one noisy layout each); add an entry for multi-layout data
+  natural_pairs:         # its pair index (ectlab.training.natural_pairs), built only when a grid entry uses it
+    min_displacement: 0.06   # m: "different layout" = a goal object/fixture starts more than this apart
+    partners_per_demo: 1     # seeded partners per demo (same instruction, different layout)
   steps: 5000            # optimiser updates per model
   batch_size: 32         # examples per update (ect_loss: 16 matched pairs)
   lr: 0.001              # peak learning rate (AdamW, linear warm-up, cosine decay)

@@ -165,7 +165,8 @@ def training_curves(log_paths, out_png: str, smooth: int = 25) -> None:
     import pandas as pd
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), dpi=100)
-    colors = {"standard": "tab:blue", "ect_data": "tab:orange", "ect_loss": "tab:green"}
+    colors = {"standard": "tab:blue", "ect_data": "tab:orange", "ect_loss": "tab:green",
+              "original_ect_loss": "tab:purple"}
     for p in log_paths:
         parts = str(p).split("/")
         arch, method, scale, seed = parts[-5], parts[-4], parts[-3], parts[-2]

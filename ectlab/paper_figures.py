@@ -34,7 +34,8 @@ from .paper_tables import (ARCH_ORDER, CELL_LABEL, COARSE_LABEL_TEXT, METHOD_LAB
 __all__ = ["cell_success_figure", "ect_gains_figure", "trajectory_envelope_figure", "label_composition_figure",
            "envelope", "medoid", "make_figure", "FIGURES"]
 
-METHOD_COLOR = {"standard": "tab:blue", "ect_data": "tab:orange", "ect_loss": "tab:green"}
+METHOD_COLOR = {"standard": "tab:blue", "ect_data": "tab:orange", "ect_loss": "tab:green",
+                "original_ect_loss": "tab:purple"}
 LABEL_COLOR = {"correct": "#4c9a2a", "near_correct": "#a6d48a", "source_retrieval": "#3b6fb6", "other_task_retrieval": "#e39b2d",
                "collapse": "#9a9a9a"}
 ENVELOPE_RESAMPLE = 50
@@ -70,7 +71,7 @@ def _model_name(arch: str, method: str, scale: int) -> str:
 
 
 def _model_short(arch: str, method: str, scale: int) -> str:
-    m = {"standard": "std", "ect_data": "data", "ect_loss": "loss"}.get(method, method)
+    m = {"standard": "std", "ect_data": "data", "ect_loss": "loss", "original_ect_loss": "nat"}.get(method, method)
     return f"{arch[0]}:{m}" + ("" if int(scale) == 100 else f"{int(scale)}")
 
 

@@ -6,7 +6,8 @@ from typing import Any
 
 from ..policy.config import PolicyConfig
 
-MODES = ("standard", "ect_data", "ect_loss")
+MODES = ("standard", "ect_data", "ect_loss", "original_ect_loss")
+PAIRED_MODES = ("ect_loss", "original_ect_loss")   # modes trained with the ECT pair loss
 
 
 @dataclass(frozen=True)
@@ -14,17 +15,17 @@ class TrainConfig:
     """One training run.  Paths are used as given (relative to the working directory)."""
 
     policy: PolicyConfig = field(default_factory=PolicyConfig)   # architecture and flow-matching settings
-    mode: str = "standard"               # "standard" | "ect_data" | "ect_loss" (paper Sec. 5.1)
+    mode: str = "standard"               # "standard" | "ect_data" | "ect_loss" (paper Sec. 5.1) | "original_ect_loss" (Sec. 5.3: originals only, ECT loss over natural pairs)
     original_files: tuple[str, ...] = ()  # HDF5 files of the original demonstrations (one per task)
     original_demos: tuple[tuple[str, ...] | None, ...] | None = None  # per original file: demo names to use (None = all), e.g. from nested_subsets
     heldout_demos: tuple[tuple[str, ...], ...] | None = None  # per original file: held-out demo names (validation split, never trained on); None = no validation
     validation_pairs: str | None = None  # pair index whose counterparts of held-out demos form the validation families (None: pair_index); Standard models are validated on them too
     validate_every: int = 0              # also validate (EMA weights) every this many updates; 0 = only at the end
     counterpart_files: tuple[str, ...] = ()  # ect_data without pair_index: every demo of these files joins the pool
-    pair_index: str | None = None        # pair-index CSV; ect_loss pairs / ect_data counterparts whose source is a selected original
+    pair_index: str | None = None        # pair-index CSV; ect_loss pairs / ect_data counterparts whose source is a selected original; original_ect_loss: a natural pair index (ectlab.training.natural_pairs) among the selected originals
     embeddings: str | None = None        # save_embeddings() file of the instructions; None = embed with MiniLM at start
     steps: int = 30000                   # optimiser updates in total (the LR schedule spans exactly these)
-    batch_size: int = 64                 # examples per update (ect_loss: batch_size / 2 pairs)
+    batch_size: int = 64                 # examples per update (ect_loss, original_ect_loss: batch_size / 2 pairs)
     lr: float = 3e-4                     # peak learning rate (after warm-up)
     final_lr_ratio: float = 0.1          # cosine decays to lr * final_lr_ratio at the last step (openpi: 0.1)
     warmup_steps: int = 1000             # linear warm-up from lr / warmup_steps to lr over this many updates
@@ -44,8 +45,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
-        if self.mode == "ect_loss" and (self.batch_size % 2 or not self.pair_index):
-            raise ValueError("ect_loss needs an even batch_size and a pair_index")
+        if self.mode in PAIRED_MODES and (self.batch_size % 2 or not self.pair_index):
+            raise ValueError(f"{self.mode} needs an even batch_size and a pair_index")
+        if self.mode == "original_ect_loss" and self.counterpart_files:
+            raise ValueError("original_ect_loss trains on the original demos only; counterpart_files must be empty")
         if self.steps < 1 or self.batch_size < 1 or self.warmup_steps < 0:
             raise ValueError("steps and batch_size must be >= 1, warmup_steps >= 0")
         if not 0.0 <= self.wrist_dropout < 1.0 or self.color_jitter < 0:

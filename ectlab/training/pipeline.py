@@ -19,8 +19,13 @@ def grid_train_config(*, arch: str, method: str, scale: int, seed: int, demo_fil
                       embeddings: str, pair_index: str | None, image_size: int, steps: int, batch_size: int,
                       lr: float, warmup_steps: int, ema_decay: float, horizon: int, checkpoint_every: int,
                       device: str, threads: int, recipe: dict | None = None,
-                      validate_every: int = 0) -> TrainConfig:
+                      validate_every: int = 0, natural_pairs: str | None = None) -> TrainConfig:
     """The TrainConfig of one grid job.
+
+    ``pair_index``: the constructed pair index (ECT data / ECT loss pairs, and the held-out
+    validation families of every method).  ``natural_pairs``: the natural pair index
+    (:func:`ectlab.training.natural_pairs.write_natural_pairs` of this job's scale), the
+    pairs of ``method = "original_ect_loss"`` (required there, unused otherwise).
 
     ``recipe``: the shared training recipe, ``{"policy": {PolicyConfig field: value},
     "train": {TrainConfig field: value}}`` (config key ``training.recipe``), applied on top
@@ -42,13 +47,16 @@ def grid_train_config(*, arch: str, method: str, scale: int, seed: int, demo_fil
         raise ValueError(f"training recipe: unknown sections {sorted(unknown)} (expected 'policy', 'train')")
     pol = PolicyConfig.from_dict({"arch": arch, "image_size": int(image_size), "horizon": int(horizon),
                                   **dict(recipe.get("policy") or {})})
+    if method == "original_ect_loss" and not natural_pairs:
+        raise ValueError("method original_ect_loss needs a natural pair index (natural_pairs)")
+    train_pairs = {"standard": None, "original_ect_loss": natural_pairs}.get(method, pair_index)
     held = sub.get("heldout", {})
     heldout = tuple(tuple(held.get(p, [])) for p in files) if any(held.get(p) for p in files) else None
     cfg = TrainConfig(
         policy=pol, heldout_demos=heldout, validate_every=int(validate_every),
         validation_pairs=pair_index if heldout else None,
         mode=method, original_files=tuple(files), original_demos=tuple(tuple(chosen[p]) for p in files),
-        pair_index=pair_index if method != "standard" else None, embeddings=embeddings,
+        pair_index=train_pairs, embeddings=embeddings,
         steps=int(steps), batch_size=int(batch_size), lr=float(lr), warmup_steps=int(warmup_steps),
         ema_decay=float(ema_decay), seed=int(seed), threads=int(threads), device=device,
         checkpoint_every=int(checkpoint_every),

@@ -5,7 +5,7 @@ Outputs in ``out_dir``:
 * ``policy.pt``     checkpoint (see :func:`save_checkpoint`): weights, EMA weights,
   optimiser, scheduler, step, RNG states, normalisation stats, resolved config.
 * ``log.csv``       one row per update: step, loss, lr, example_loss, grad_norm.
-  ``loss`` is the optimised objective (for ``ect_loss`` the pair sum, about 2x the
+  ``loss`` is the optimised objective (for ``ect_loss`` / ``original_ect_loss`` the pair sum, about 2x the
   per-example mean), ``example_loss`` the mean per-example flow-matching loss, ``lr``
   the learning rate used by that update, ``grad_norm`` the pre-clipping global norm.
 * ``config.json``   the configuration (``TrainConfig.from_dict`` reads it back).
@@ -47,7 +47,7 @@ import torch
 
 from ..policy import FlowMatchingPolicy, PolicyConfig, make_policy
 from ..seeding import derive_seed
-from .config import TrainConfig
+from .config import PAIRED_MODES, TrainConfig
 from .dataset import DemoDataset, batch_to, path_key
 from .losses import ect_pair_loss, standard_loss
 from .samplers import IndependentSampler, PairSampler, read_pair_index
@@ -148,6 +148,10 @@ def build_training_data(cfg: TrainConfig, embeddings: Mapping[str, np.ndarray] |
     * ect_data: originals + counterparts (those of ``pair_index`` whose source is a selected
       original, or every demo of ``counterpart_files`` if there is no index), pooled.
     * ect_loss: the same demos; pairs = index rows whose source is a selected original.
+    * original_ect_loss: the selected originals only; pairs = rows of a natural pair index
+      (:mod:`ectlab.training.natural_pairs`) whose source is a selected original, and whose
+      partner must then be one too (else ``ValueError``: a held-out or unselected demo would
+      be trained on); no counterpart demo is loaded.
     """
     orig_files = list(cfg.original_files)
     if not orig_files:
@@ -180,13 +184,23 @@ def build_training_data(cfg: TrainConfig, embeddings: Mapping[str, np.ndarray] |
             keep = np.array([is_selected(f, n) for f, n in zip(df["source_file"], df["source_demo"])], dtype=bool)
             pairs = df[keep].reset_index(drop=True)
             if pairs.empty:
-                raise ValueError(f"{cfg.pair_index}: no pair has its source among the selected originals")
-            by_file: dict[str, list[str]] = {}
-            for f, n in zip(pairs["counterpart_file"], pairs["counterpart_demo"]):
-                by_file.setdefault(f, []).append(n)
-            for f, names in by_file.items():
-                extra_files.append(f)
-                extra_demos.append(sorted(set(names)))
+                hint = (" (the natural-pair rule found no same-instruction demos in different layouts?)"
+                        if cfg.mode == "original_ect_loss" else "")
+                raise ValueError(f"{cfg.pair_index}: no pair has its source among the selected originals{hint}")
+            if cfg.mode == "original_ect_loss":
+                for r, (f, n) in enumerate(zip(pairs["counterpart_file"], pairs["counterpart_demo"])):
+                    if not is_selected(f, n):
+                        raise ValueError(f"{cfg.pair_index}: original_ect_loss trains on the selected originals "
+                                         f"only, but pair {pairs['source_demo'][r]} -> {n} ({f}) has a partner "
+                                         f"outside them (a counterpart, held-out or other-subset demo; build "
+                                         f"the natural index from the same selection)")
+            else:
+                by_file: dict[str, list[str]] = {}
+                for f, n in zip(pairs["counterpart_file"], pairs["counterpart_demo"]):
+                    by_file.setdefault(f, []).append(n)
+                for f, names in by_file.items():
+                    extra_files.append(f)
+                    extra_demos.append(sorted(set(names)))
         else:
             extra_files = list(cfg.counterpart_files)
             extra_demos = [None] * len(extra_files)
@@ -194,7 +208,7 @@ def build_training_data(cfg: TrainConfig, embeddings: Mapping[str, np.ndarray] |
                      embeddings=embeddings, embed_fn=embed_fn)
     n_orig = sum(1 for d in ds.demos if is_selected(d.file, d.name))
     seed = derive_seed(cfg.seed, "sampler", cfg.mode)
-    if cfg.mode == "ect_loss":
+    if cfg.mode in PAIRED_MODES:
         sampler = PairSampler(pairs, ds, cfg.batch_size, seed)
     else:
         sampler = IndependentSampler(np.arange(len(ds)), cfg.batch_size, seed)
@@ -405,7 +419,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
     scheduler = make_scheduler(optimizer, cfg)
     ema = EMA(policy, cfg.ema_decay) if cfg.ema_decay > 0 else None
     gen = torch.Generator().manual_seed(derive_seed(cfg.seed, "noise_time_augment"))
-    loss_fn = ect_pair_loss if cfg.mode == "ect_loss" else standard_loss
+    loss_fn = ect_pair_loss if cfg.mode in PAIRED_MODES else standard_loss
 
     start = 0
     ckpt_path = out / CHECKPOINT

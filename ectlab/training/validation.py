@@ -315,7 +315,7 @@ def validation_table(paths: Sequence[str]):
             row[f"branch_acc_{tr}"] = v
         rows.append(row)
     df = pd.DataFrame(rows)
-    order = {"standard": 0, "ect_data": 1, "ect_loss": 2}
+    order = {"standard": 0, "ect_data": 1, "ect_loss": 2, "original_ect_loss": 3}
     return df.sort_values(["arch", "method", "scale", "seed"],
                           key=lambda c: c.map(order) if c.name == "method" else c,
                           ascending=[True, True, False, True]).reset_index(drop=True)
@@ -327,7 +327,8 @@ def validation_figure(paths: Sequence[str], out_png: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from ..figures import save_figure
-    colors = {"standard": "tab:blue", "ect_data": "tab:orange", "ect_loss": "tab:green"}
+    colors = {"standard": "tab:blue", "ect_data": "tab:orange", "ect_loss": "tab:green",
+              "original_ect_loss": "tab:purple"}
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), dpi=100)
     for p in paths:
         m = _model_id(p)

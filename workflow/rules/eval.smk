@@ -103,7 +103,7 @@ rule evaluate:
         "results/benchmarks/eval/{arch}_{method}_s{scale}_seed{seed}_{suite}.tsv"
     wildcard_constraints:
         arch="prefix|cross",
-        method="standard|ect_data|ect_loss",
+        method="standard|ect_data|ect_loss|original_ect_loss",
         scale=r"\d+",
         seed=r"\d+",
     threads: EVAL["threads"]
@@ -185,7 +185,7 @@ rule labels:
         "results/benchmarks/labels/{arch}_{method}_s{scale}_seed{seed}_{suite}.tsv"
     wildcard_constraints:
         arch="prefix|cross",
-        method="standard|ect_data|ect_loss",
+        method="standard|ect_data|ect_loss|original_ect_loss",
         scale=r"\d+",
         seed=r"\d+",
     threads: 1
@@ -275,7 +275,7 @@ rule stress_eval:
         "results/benchmarks/stress/{arch}_{method}_s{scale}_seed{seed}_{suite}.tsv"
     wildcard_constraints:
         arch="prefix|cross",
-        method="standard|ect_data|ect_loss",
+        method="standard|ect_data|ect_loss|original_ect_loss",
         scale=r"\d+",
         seed=r"\d+",
     threads: EVAL["threads"]
@@ -368,7 +368,7 @@ rule probe_eval:
         "results/benchmarks/probes/{arch}_{method}_s{scale}_seed{seed}_{suite}.tsv"
     wildcard_constraints:
         arch="prefix|cross",
-        method="standard|ect_data|ect_loss",
+        method="standard|ect_data|ect_loss|original_ect_loss",
         scale=r"\d+",
         seed=r"\d+",
     threads: EVAL["threads"]
@@ -480,7 +480,7 @@ rule filmstrips:
         "results/logs/filmstrips/{arch}_{method}_s{scale}_seed{seed}_{suite}.log",
     wildcard_constraints:
         arch="prefix|cross",
-        method="standard|ect_data|ect_loss",
+        method="standard|ect_data|ect_loss|original_ect_loss",
         scale=r"\d+",
         seed=r"\d+",
     threads: 1

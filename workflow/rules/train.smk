@@ -1,5 +1,6 @@
 # Stage 3: the frozen-LM embeddings, nested data-scale subsets and policy training
-# (Standard / ECT data / ECT data + ECT loss) across seeds and scales.
+# (Standard / ECT data / ECT data + ECT loss; original data + ECT loss over natural pairs
+# when a grid entry asks for it) across seeds and scales.
 
 
 def training_jobs():
@@ -80,9 +81,42 @@ rule data_subsets:
         "../scripts/data_subsets.py"
 
 
+def natural_pairs_path(scale):
+    return f"results/pairs/natural_pairs_s{scale}.csv"
+
+
+def natural_pairs_input(wc):
+    """The natural pair index, for method original_ect_loss only (other jobs never build it)."""
+    return {"natural": natural_pairs_path(wc.scale)} if wc.method == "original_ect_loss" else {}
+
+
+rule natural_pairs:
+    """Natural pairs among one scale's training pool (ectlab.training.natural_pairs): same
+    instruction, different layout, a seeded partner per demo, aligned by a linear time warp;
+    the pairs of method original_ect_loss ("original data + ECT loss")."""
+    input:
+        demos=all_demo_paths,
+        subsets="results/subsets/subsets.json",
+    output:
+        "results/pairs/natural_pairs_s{scale}.csv",
+    log:
+        "results/logs/natural_pairs_s{scale}.log",
+    wildcard_constraints:
+        scale=r"\d+",
+    params:
+        code=code("natural_pairs.py"),
+        scale=lambda wc: int(wc.scale),
+        seed=config["seed"],
+        min_displacement=config["training"]["natural_pairs"]["min_displacement"],
+        partners_per_demo=config["training"]["natural_pairs"]["partners_per_demo"],
+    script:
+        "../scripts/natural_pairs.py"
+
+
 rule train:
     """Train one policy: (arch, method, data scale, seed)."""
     input:
+        unpack(natural_pairs_input),
         demos=all_demo_paths,
         subsets="results/subsets/subsets.json",
         embeddings="results/language/embeddings.npz",
@@ -99,7 +133,7 @@ rule train:
         "results/benchmarks/train/{arch}_{method}_s{scale}_seed{seed}.tsv"
     wildcard_constraints:
         arch="prefix|cross",
-        method="standard|ect_data|ect_loss",
+        method="standard|ect_data|ect_loss|original_ect_loss",
         scale=r"\d+",
         seed=r"\d+",
     threads: config["training"]["threads"]
