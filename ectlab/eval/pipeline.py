@@ -93,9 +93,12 @@ def evaluate_model(*, policy_path: str, episode_files, embeddings: str, out_path
 def model_filmstrips(*, policy_path: str, episode_files, embeddings: str, out_dir: str,
                      episode_ids=(0,), n_frames: int = 8, n_exec: int = 8, settle_steps: int = 10,
                      horizon: dict | int | None = None, terminate_on_success: bool = True,
-                     torch_threads: int = 1, seed: int = 0) -> list[str]:
+                     torch_threads: int = 1, seed: int = 0, video: bool = True,
+                     video_size: int = 256) -> list[str]:
     """Filmstrips (agent-view frames of one rollout, left to right) of one model on the
-    stored episodes with the given ids, every task and cell: ``out_dir/<suite>_<task>_<cell>_ep<k>.png``.
+    stored episodes with the given ids, every task and cell: ``out_dir/<suite>_<task>_<cell>_ep<k>.png``,
+    and with ``video`` the same rollout as an mp4 beside it (``.mp4``: every control step at
+    the control rate, at least ``video_size`` px; :mod:`ectlab.eval.video`).
     Same rollout settings and noise as :func:`evaluate_model`, so a strip shows the rollout
     that the records score."""
     from ..language import load_embeddings
@@ -106,7 +109,8 @@ def model_filmstrips(*, policy_path: str, episode_files, embeddings: str, out_di
     eps = [e for p in episode_files for e in load_episodes(p)]
     cfg = RolloutConfig(horizon=horizon, n_exec=n_exec, settle_steps=settle_steps, n_envs=8,
                         terminate_on_success=bool(terminate_on_success), torch_threads=torch_threads)
-    paths = save_filmstrips(adapter, eps, out_dir, episode_ids=tuple(episode_ids), n_frames=n_frames, cfg=cfg)
+    paths = save_filmstrips(adapter, eps, out_dir, episode_ids=tuple(episode_ids), n_frames=n_frames, cfg=cfg,
+                            video=bool(video), video_size=int(video_size))
     return [str(p) for p in paths]
 
 

@@ -60,6 +60,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from ..progress import Progress
 from ..seeding import derive_seed
 from ..sim import assets
 from ..sim.env import ManipulationEnv
@@ -215,8 +216,10 @@ class EpisodeRunner:
             self.env = env
         return env
 
-    def start(self, ep: Episode, horizon: int, frames: int = 0) -> dict:
-        """Reset to the episode's initial state, run the settle steps; returns the first policy observation."""
+    def start(self, ep: Episode, horizon: int, frames: int = 0, video: bool = False) -> dict:
+        """Reset to the episode's initial state, run the settle steps; returns the first policy observation.
+        ``frames``: agentview frames to keep, evenly spaced; ``video``: keep the agentview frame of
+        every control step too."""
         self.ep, self.horizon = ep, int(horizon)
         env = self._env_for(ep)
         env.render_enabled = False
@@ -240,6 +243,7 @@ class EpisodeRunner:
         total = self.cfg.settle_steps + self.horizon
         self.frame_steps = (sorted({int(round(v)) for v in np.linspace(0, total, frames)}) if frames else [])
         self.frames: list[np.ndarray] = []
+        self.video: list[np.ndarray] | None = [] if video else None
         self._sample()
         for _ in range(self.cfg.settle_steps):
             self._step(SETTLE_ACTION, policy=False)
@@ -253,10 +257,15 @@ class EpisodeRunner:
             for name in self.obj_traj:
                 q = env.body_pos(name)
                 self.obj_traj[name].append([float(q[0]), float(q[1]), float(q[2])])
-        if self.t in self.frame_steps:
+        strip = self.t in self.frame_steps
+        if strip or self.video is not None:
             env.render_enabled = True
-            self.frames.append(env.render(AGENT_CAMERA))
+            img = env.render(AGENT_CAMERA)
             env.render_enabled = False
+            if strip:
+                self.frames.append(img)
+            if self.video is not None:
+                self.video.append(img)
 
     def _step(self, action: np.ndarray, policy: bool) -> None:
         env = self.env
@@ -338,6 +347,8 @@ class EpisodeRunner:
         }
         if self.frame_steps:
             rec["_frames"] = self.frames
+        if self.video is not None:
+            rec["_video"] = self.video
         return rec
 
     def close(self) -> None:
@@ -436,6 +447,13 @@ def _stack(obs_list: list[dict]) -> dict[str, np.ndarray]:
     return {k: np.stack([o[k] for o in obs_list]) for k in obs_list[0] if k in OBS_KEYS}
 
 
+def _progress_desc(info: dict) -> str:
+    """``evaluate arch/method/s<scale>/seed<seed>`` (the fields that are set)."""
+    parts = [str(info[k]) for k in ("arch", "method") if info.get(k) is not None]
+    parts += [f"{p}{info[k]}" for k, p in (("scale", "s"), ("seed", "seed")) if info.get(k) is not None]
+    return "evaluate " + "/".join(parts) if parts else "evaluate"
+
+
 def _accepts_keys(policy) -> bool:
     try:
         return "keys" in inspect.signature(policy.act).parameters
@@ -445,13 +463,16 @@ def _accepts_keys(policy) -> bool:
 
 def evaluate(policy, episodes: Sequence[Episode], cfg: RolloutConfig | None = None,
              model_info: dict | None = None, frames: int = 0, frame_episodes: Callable | None = None,
-             progress: Callable[[int, int], None] | None = None) -> list[dict]:
+             progress: Callable[[int, int], None] | None = None, video: bool = False) -> list[dict]:
     """Roll out ``policy`` on ``episodes``; one record per episode, in the input order.
 
     ``model_info`` supplies the model fields (arch, method, scale, seed; any extra keys are
     kept as extra columns). ``frames > 0`` captures that many agentview frames per episode
     for which ``frame_episodes(episode)`` is true (all if None) under the record key
-    ``_frames`` (see :func:`save_filmstrips`).
+    ``_frames`` (see :func:`save_filmstrips`); ``video`` also captures the agentview frame of
+    every control step of those episodes (``_video``, (S, S, 3) uint8 each, the initial
+    state first). ``progress(done, total)`` is called as episodes finish; a report on
+    stderr (:mod:`ectlab.progress`) counts them too.
     """
     cfg = cfg or RolloutConfig()
     info = {k: None for k in MODEL_FIELDS}
@@ -461,6 +482,7 @@ def evaluate(policy, episodes: Sequence[Episode], cfg: RolloutConfig | None = No
         return []
     n = max(1, min(cfg.n_envs, len(eps)))
     with_keys = _accepts_keys(policy)
+    bar = Progress(_progress_desc(info), total=len(eps), unit="episode")
     restore_threads = None
     if cfg.torch_threads:
         import torch
@@ -478,8 +500,9 @@ def evaluate(policy, episodes: Sequence[Episode], cfg: RolloutConfig | None = No
             if not queue:
                 break
             i = queue.pop(0)
-            f = frames if (frames and (frame_episodes is None or frame_episodes(eps[i]))) else 0
-            ops.append(("start", s, eps[i], cfg.horizon_for(eps[i].suite), f))
+            chosen = frame_episodes is None or frame_episodes(eps[i])
+            f = frames if (frames and chosen) else 0
+            ops.append(("start", s, eps[i], cfg.horizon_for(eps[i].suite), f, bool(video and chosen)))
             idx.append(i)
         for (_, s, *_), i, obs in zip(ops, idx, pool.call(ops)):
             active[s] = (i, obs, 0)
@@ -508,6 +531,7 @@ def evaluate(policy, episodes: Sequence[Episode], cfg: RolloutConfig | None = No
                     del active[s]
                     freed.append(s)
                     done += 1
+                    bar.update()
                     if progress is not None:
                         progress(done, len(eps))
                 else:
@@ -515,6 +539,7 @@ def evaluate(policy, episodes: Sequence[Episode], cfg: RolloutConfig | None = No
             if freed:
                 start(freed)
     finally:
+        bar.close()
         pool.close()
         if restore_threads is not None:
             import torch
@@ -554,13 +579,17 @@ def read_records(path: str | os.PathLike):
 # ----------------------------------------------------------------------------- filmstrips
 def save_filmstrips(policy, episodes: Sequence[Episode], out_dir: str | os.PathLike,
                     episode_ids: Sequence[int] = (0,), n_frames: int = 8, cfg: RolloutConfig | None = None,
-                    upscale: int = 2, model_info: dict | None = None) -> list[Path]:
+                    upscale: int = 2, model_info: dict | None = None, video: bool = False,
+                    video_size: int = 256) -> list[Path]:
     """Roll out the episodes whose index is in ``episode_ids`` and save one PNG per episode:
     ``n_frames`` agentview frames evenly spaced over the episode, left to right
-    (``<suite>_<task>_<cell>_ep<k>.png``). Returns the paths."""
+    (``<suite>_<task>_<cell>_ep<k>.png``). ``video`` also saves the same rollout's agentview
+    frame of every control step as ``<suite>_<task>_<cell>_ep<k>.mp4`` at the control rate,
+    upscaled to at least ``video_size`` px (:func:`ectlab.eval.video.write_mp4`). Returns the
+    paths (each PNG, then its mp4)."""
     from PIL import Image
     chosen = [e for e in episodes if e.episode in set(episode_ids)]
-    recs = evaluate(policy, chosen, cfg, model_info=model_info, frames=n_frames)
+    recs = evaluate(policy, chosen, cfg, model_info=model_info, frames=n_frames, video=video)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -571,6 +600,9 @@ def save_filmstrips(policy, episodes: Sequence[Episode], out_dir: str | os.PathL
         p = out_dir / f"{e.suite}_{e.task}_{e.cell}_ep{e.episode}.png"
         Image.fromarray(strip).save(p)
         paths.append(p)
+        if video:
+            from .video import write_mp4
+            paths.append(write_mp4(p.with_suffix(".mp4"), r["_video"], fps=e.control_hz, min_size=video_size))
     return paths
 
 
