@@ -33,6 +33,7 @@ import numpy as np
 
 from .demos import EpisodeRecorder, demo_names, load_scene, open_demo_file, write_demo
 from .expert import replay_path
+from .progress import Progress
 from .sim.env import POS_SCALE, ManipulationEnv
 from .tasks.predicates import goal_status
 from .tasks.spec import WORKSPACE_X, WORKSPACE_Y, scene_to_dict
@@ -166,12 +167,13 @@ def build_counterparts(demo_path: str, out_path: str, pairs_path: str, summary_p
         # one env per task, reused across demos and transforms (same structure)
         shared = ManipulationEnv(load_scene(src["data"][names[0]]), image_size, control_hz,
                                  physics_dt, render=True) if names else None
+        bar = Progress(f"counterparts {suite}/{task}", total=len(names) * len(transforms), unit="replay")
         for name in names:
             g = src["data"][name]
             src_actions = g["actions"][()]
             cap = replay_step_cap(len(src_actions), step_factor, step_margin)
             support.append(("original", float(np.mean(src_actions[:10, 1]))))
-            for t in transforms:
+            for t in bar.wrap(transforms):
                 counts[t.name]["attempted"] += 1
                 try:
                     ok, rec, scene, info = replay_counterpart(g, t, goals, image_size, control_hz, physics_dt,
@@ -212,6 +214,8 @@ def build_counterparts(demo_path: str, out_path: str, pairs_path: str, summary_p
                               "counterpart_file": str(out_path), "counterpart_demo": cp_name,
                               "transform": t.name})
                 k += 1
+                bar.set_postfix(f"kept={k}")
+        bar.close()
         if shared is not None:
             shared.close()
         dst.attrs.update({k2: src.attrs[k2] for k2 in ("suite", "task", "instruction", "env_args", "goals")})

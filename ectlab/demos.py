@@ -31,6 +31,7 @@ import numpy as np
 
 from . import __version__
 from .expert import WAYPOINT_FIELDS, run_expert
+from .progress import Progress
 from .sim import env as env_mod
 from .sim.env import ManipulationEnv
 from .sim.scene import Scene
@@ -119,7 +120,7 @@ def generate_demos(out_path: str, suite: str, task: str, n_demos: int, max_attem
     attempts = successes = 0
     failures = []
     lengths = []
-    with h5py.File(tmp, "w") as f:
+    with h5py.File(tmp, "w") as f, Progress(f"demos {suite}/{task}", total=n_demos, unit="demo") as bar:
         data = f.create_group("data")
         while successes < n_demos and attempts < max_attempts:
             rng = np.random.default_rng([int(seed), attempts])
@@ -133,6 +134,7 @@ def generate_demos(out_path: str, suite: str, task: str, n_demos: int, max_attem
             result = run_expert(env, spec.goals, rng, waypoint_noise, max_steps=MAX_STEPS, on_step=rec,
                                 action_noise=action_noise)
             attempts += 1
+            bar.set_postfix(f"attempts={attempts}")
             if not result["success"]:
                 failures.append({"attempt": attempts - 1, "goal_status": result["goal_status"],
                                  "steps": result["steps"]})
@@ -145,6 +147,7 @@ def generate_demos(out_path: str, suite: str, task: str, n_demos: int, max_attem
             })
             lengths.append(len(rec))
             successes += 1
+            bar.update()
         f.attrs.update({
             "suite": suite, "task": task, "instruction": spec.instruction,
             "env_args": json.dumps(env_args(suite, task, image_size, control_hz, physics_dt), sort_keys=True),

@@ -159,11 +159,14 @@ def test_yield_table_and_summary(built):
     assert any(f["transform"] == "off_table" for f in summary["failures"])
 
 
-def test_same_seed_identical_counterparts(built, tmp_path):
+def test_same_seed_identical_counterparts(built, tmp_path, monkeypatch, capsys):
+    """Also: the fixture ran with progress reports on, this run with them off (ECTLAB_PROGRESS=0)."""
     demo, out, stats, ts = built
     again = {k: tmp_path / f"again{k}" for k in (".hdf5", "_pairs.csv", "_summary.json")}
+    monkeypatch.setenv("ECTLAB_PROGRESS", "0")
     build_counterparts(str(demo), str(again[".hdf5"]), str(again["_pairs.csv"]), str(again["_summary.json"]),
                        ts[:1], 32, 20, 0.002)
+    assert capsys.readouterr().err == ""
     with h5py.File(out[".hdf5"], "r") as a, h5py.File(again[".hdf5"], "r") as b:
         names_a = [n for n in a["data"] if a["data"][n].attrs["transform"] == "mirror_y"]
         for na, nb in zip(sorted(names_a), sorted(b["data"])):
@@ -180,12 +183,17 @@ def test_replay_step_cap():
     assert replay_step_cap(100, None, 50) == MAX_REPLAY_STEPS
 
 
-def test_too_small_step_budget_filters_every_replay(built, tmp_path):
+def test_too_small_step_budget_filters_every_replay(built, tmp_path, monkeypatch, capsys):
     """A replay cut off by its step budget does not reach the goal and is filtered out."""
     demo = built[0]
     out = {s: tmp_path / f"cut{s}" for s in (".hdf5", "_pairs.csv", "_summary.json")}
+    monkeypatch.setenv("ECTLAB_PROGRESS", "1")
+    monkeypatch.setenv("ECTLAB_PROGRESS_INTERVAL", "0")
     stats = build_counterparts(str(demo), str(out[".hdf5"]), str(out["_pairs.csv"]), str(out["_summary.json"]),
                                [Transform("mirror_y", "y")], 32, 20, 0.002, step_factor=0.2, step_margin=0)
+    lines = capsys.readouterr().err.splitlines()       # progress: one plain line per replay, no redraws
+    assert [ln.split("|")[-1].split()[0] for ln in lines if ln.startswith("counterparts object/object_00:")] \
+        == ["0/2", "1/2", "2/2"]
     c = stats["counts"]["mirror_y"]
     assert c["attempted"] == 2 and c["kept"] == 0 and c["failed"] == 2
 

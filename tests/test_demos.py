@@ -60,18 +60,25 @@ def test_stored_state_reproduces_stored_observation(demo_file):
                 np.testing.assert_array_equal(obs[k], g[f"obs/{k}"][t], err_msg=f"{k} at step {t}")
 
 
-def test_same_seed_same_arrays(demo_file, tmp_path):
+def test_same_seed_same_arrays(demo_file, tmp_path, monkeypatch, capsys):
+    """Also: the fixture ran with progress reports on, this run with them off (ECTLAB_PROGRESS=0)."""
     p2 = tmp_path / "again.hdf5"
+    monkeypatch.setenv("ECTLAB_PROGRESS", "0")
     generate_demos(out_path=str(p2), **ARGS)
+    assert capsys.readouterr().err == ""
     with h5py.File(demo_file, "r") as a, h5py.File(p2, "r") as b:
         for name in demo_names(a):
             for key in ("actions", "states", "obs/agentview_rgb", "path/waypoints"):
                 np.testing.assert_array_equal(a["data"][name][key][()], b["data"][name][key][()])
 
 
-def test_different_seed_different_layout(demo_file, tmp_path):
+def test_different_seed_different_layout(demo_file, tmp_path, monkeypatch, capsys):
     p3 = tmp_path / "other.hdf5"
+    monkeypatch.setenv("ECTLAB_PROGRESS", "1")
+    monkeypatch.setenv("ECTLAB_PROGRESS_INTERVAL", "0")
     generate_demos(out_path=str(p3), **{**ARGS, "seed": 4, "n_demos": 1})
+    err = capsys.readouterr().err                     # progress: plain lines on a non-terminal stderr
+    assert "\r" not in err and err.endswith("\n") and "demos object/object_00:" in err and "1/1" in err
     with h5py.File(demo_file, "r") as a, h5py.File(p3, "r") as b:
         assert a["data/demo_0"].attrs["layout"] != b["data/demo_0"].attrs["layout"]
 

@@ -69,10 +69,18 @@ def test_record_has_every_field(episodes, tmp_path):
     assert list(df["traj"][0][0]) == pytest.approx(recs[0]["traj"][0])
 
 
-def test_vectorized_and_sequential_records_identical(episodes):
+def test_vectorized_and_sequential_records_identical(episodes, monkeypatch, capsys):
+    """Also: progress reports (seq: one line per episode, vec: off) change no record."""
     cfg = dict(horizon=30, settle_steps=2, n_exec=5)
+    monkeypatch.setenv("ECTLAB_PROGRESS", "1")
+    monkeypatch.setenv("ECTLAB_PROGRESS_INTERVAL", "0")
     seq = evaluate(ScriptedPolicy(), episodes, RolloutConfig(n_envs=1, **cfg), model_info=MODEL)
+    lines = capsys.readouterr().err.splitlines()
+    assert [ln.split("|")[-1].split()[0] for ln in lines if ln.startswith("evaluate scripted/none/s1/seed0:")] \
+        == ["0/3", "1/3", "2/3", "3/3"]
+    monkeypatch.setenv("ECTLAB_PROGRESS", "0")
     vec = evaluate(ScriptedPolicy(), episodes, RolloutConfig(n_envs=3, **cfg), model_info=MODEL)
+    assert capsys.readouterr().err == ""
     two = evaluate(ScriptedPolicy(), episodes, RolloutConfig(n_envs=2, workers=2, **cfg), model_info=MODEL)
     assert seq == vec == two
     assert seq[0]["traj"] != seq[1]["traj"]

@@ -305,13 +305,22 @@ def test_checkpoint_roundtrip_and_outputs(demo_dir, emb, tmp_path):
     assert list(log.columns)[:3] == ["step", "loss", "lr"] and len(log) == 3
 
 
-def test_same_seed_same_weights(demo_dir, emb, tmp_path):
+def test_same_seed_same_weights(demo_dir, emb, tmp_path, monkeypatch, capsys):
+    """Also: progress reports (a: one per step, b: off) change neither weights nor log."""
     cfg = cfg_for(demo_dir, "ect_loss", steps=3)
+    monkeypatch.setenv("ECTLAB_PROGRESS", "1")
+    monkeypatch.setenv("ECTLAB_PROGRESS_INTERVAL", "0")
     train(cfg, tmp_path / "a", embeddings=emb)
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith(f"train {tmp_path / 'a'}:")]
+    assert [ln.split("|")[-1].split()[0] for ln in lines] == ["0/3", "1/3", "2/3", "3/3"]
+    assert "loss=" in lines[-1]
+    monkeypatch.setenv("ECTLAB_PROGRESS", "0")
     train(cfg, tmp_path / "b", embeddings=emb)
+    assert capsys.readouterr().err == ""
     train(cfg.replace(seed=1), tmp_path / "c", embeddings=emb)
     a, b, c = (load_checkpoint(tmp_path / n / "policy.pt")["model"] for n in "abc")
     _assert_same_state(a, b)
+    assert (tmp_path / "a" / "log.csv").read_bytes() == (tmp_path / "b" / "log.csv").read_bytes()
     assert not all(torch.equal(a[k], c[k]) for k in a)
 
 

@@ -46,6 +46,7 @@ import numpy as np
 import torch
 
 from ..policy import FlowMatchingPolicy, PolicyConfig, make_policy
+from ..progress import Progress
 from ..seeding import derive_seed
 from .config import TrainConfig
 from .dataset import DemoDataset, batch_to, path_key
@@ -478,7 +479,8 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
         writer = csv.writer(logf)
         if new_log:
             writer.writerow(LOG_FIELDS)
-        for step in range(start, end):
+        bar = Progress(f"train {out}", total=end, initial=start, unit="step")
+        for step in bar.wrap(range(start, end)):
             batch = batch_to(ds.get_batch(sampler.sample(), gen, cfg.shift_pad, cfg.color_jitter,
                                           cfg.wrist_dropout), device)
             last = {"step": step + 1, **train_step(policy, optimizer, scheduler, ema, batch, loss_fn, gen,
@@ -491,11 +493,13 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
                     f"{step + 1}; stopped, " + (f"the last good checkpoint (update {kept}) is kept in {ckpt_path}"
                                                if kept is not None else "no checkpoint was written yet"))
             writer.writerow([last[k] for k in LOG_FIELDS])
+            bar.set_postfix(f"loss={last['loss']:.4g}")
             if cfg.validate_every and (step + 1) % cfg.validate_every == 0 and step + 1 < cfg.steps:
                 run_validation(step + 1)
             if cfg.checkpoint_every and (step + 1) % cfg.checkpoint_every == 0 and step + 1 < end:
                 logf.flush()
                 checkpoint(step + 1)
+        bar.close()
         logf.flush()
     if end > start or not ckpt_path.exists():
         checkpoint(max(end, start))
