@@ -459,7 +459,7 @@ rule external_table:
 
 
 def video_dirs():
-    """Filmstrip folders: the first seed of every method at 100% data, per architecture and suite."""
+    """Filmstrip and video folders: the first seed of every method at 100% data, per architecture and suite."""
     seen, out = set(), []
     for arch, method, scale, seed in training_jobs():
         if scale == 100 and (arch, method) not in seen:
@@ -469,13 +469,21 @@ def video_dirs():
 
 
 rule filmstrips:
-    """Rollout filmstrips of one model: fixed episode ids, every task and cell of one suite."""
+    """Rollout filmstrips (PNG) and videos (mp4) of one model: fixed episode ids, every task and
+    cell of one suite; both in the report."""
     input:
         policy="results/models/{arch}/{method}/s{scale}/seed{seed}/policy.pt",
         episodes=lambda wc: [episode_path(wc.suite, c) for c in EVAL["cells"]],
         embeddings="results/language/embeddings.npz",
     output:
-        directory("results/videos/{arch}/{method}/s{scale}/seed{seed}/{suite}"),
+        report(
+            directory("results/videos/{arch}/{method}/s{scale}/seed{seed}/{suite}"),
+            patterns=["{rollout}.{file,png|mp4}"],
+            caption="../report/rollouts.rst",
+            category="Rollouts",
+            subcategory="{arch} {method} s{scale} seed{seed}",
+            labels={"suite": "{suite}", "rollout": "{rollout}", "file": "{file}"},
+        ),
     log:
         "results/logs/filmstrips/{arch}_{method}_s{scale}_seed{seed}_{suite}.log",
     wildcard_constraints:
@@ -491,6 +499,8 @@ rule filmstrips:
         code=code("model_filmstrips.py"),
         episode_ids=[0],
         n_frames=8,
+        video=True,
+        video_size=256,
         n_exec=EVAL["n_exec"],
         settle_steps=EVAL["settle_steps"],
         horizon=EVAL["horizon"],

@@ -1,4 +1,4 @@
-"""Snakemake script for rule `filmstrips`: rollout filmstrips of one model on one suite."""
+"""Snakemake script for rule `filmstrips`: rollout filmstrips and videos of one model on one suite."""
 
 import os
 import sys
@@ -18,5 +18,6 @@ paths = model_filmstrips(policy_path=snakemake.input.policy, episode_files=list(
                          embeddings=snakemake.input.embeddings, out_dir=snakemake.output[0],
                          episode_ids=list(p.episode_ids), n_frames=p.n_frames, n_exec=p.n_exec,
                          settle_steps=p.settle_steps, horizon=p.horizon,
-                         terminate_on_success=p.terminate_on_success, torch_threads=p.torch_threads, seed=p.seed)
+                         terminate_on_success=p.terminate_on_success, torch_threads=p.torch_threads, seed=p.seed,
+                         video=p.video, video_size=p.video_size)
 print("\n".join(paths))
