@@ -9,6 +9,7 @@
   ground-truth expert; the per-suite x cell check of every cell's executability.
 * :mod:`.rollout` -- lockstep vectorized policy evaluation with batched inference,
   parquet records and filmstrips.
+* :mod:`.video` -- rollout videos: agent-view frames of every control step as H.264 mp4.
 * :mod:`.labels` -- automatic (not human) behaviour labels: source completion,
   nearest-demonstration task, coarse label, and the swap-and-shift stress probe.
 """
