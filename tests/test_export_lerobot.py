@@ -340,6 +340,12 @@ def test_file_rollover_keeps_metadata_consistent(tmp_path):
     # synthetic counterparts carry no link attributes: the pair index alone links them
     cps = eps[eps.ectlab_source == "counterpart"]
     assert cps.ectlab_counterpart_of.tolist() == [0, 1, 2] and set(cps.ectlab_transform) == {"mirror_x"}
+    # rerun over it (meta/info.json gone, as Snakemake leaves it): replaced, no stale files
+    (out / "meta/info.json").unlink()
+    lr.export_lerobot([src], out, counterpart_paths=[cp], pair_index=tmp_path / "pairs.csv")
+    assert sorted(p.relative_to(out).as_posix() for p in (out / "data").rglob("*.parquet")) == \
+        ["data/chunk-000/file-000.parquet"]
+    assert len(lr.read_video_frames(out / "videos/observation.images.wrist/chunk-000/file-000.mp4")) == 74
 
 
 def test_histogram_quantile_equals_numpy():
@@ -395,6 +401,6 @@ def test_bad_links_and_options_are_refused(sources, tmp_path):
     busy = tmp_path / "busy"
     busy.mkdir()
     (busy / "keep.txt").write_text("mine")
-    with pytest.raises(lr.ExportError, match="refusing to replace"):
+    with pytest.raises(lr.ExportError, match="refusing to replace .*keep.txt"):
         lr.export_lerobot(demos, busy)
     assert (busy / "keep.txt").read_text() == "mine"

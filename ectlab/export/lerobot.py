@@ -557,12 +557,17 @@ episode_index) and transform (`ectlab_transform`).
 
 
 def _check_out(out: Path) -> None:
-    if out.exists():
-        if not out.is_dir():
-            raise ExportError(f"the output exists and is not a directory: {out}")
-        if any(out.iterdir()) and not (out / INFO_PATH).is_file():
-            raise ExportError(f"refusing to replace {out}: it is not empty and holds no earlier export "
-                              f"({INFO_PATH})")
+    """``out`` may be absent or hold only files of the export layout (an earlier export,
+    possibly without its meta/info.json, which Snakemake removes before rerunning a job)."""
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise ExportError(f"the output exists and is not a directory: {out}")
+    for p in sorted(out.rglob("*")):
+        rel = p.relative_to(out)
+        if (p.is_file() or p.is_symlink()) and rel.parts[0] not in ("meta", "data", "videos") \
+                and rel != Path("README.md"):
+            raise ExportError(f"refusing to replace {out}: it holds {rel}, which is not part of a LeRobot export")
 
 
 def export_lerobot(demo_paths: Sequence[str | os.PathLike], out: str | os.PathLike,
@@ -575,7 +580,7 @@ def export_lerobot(demo_paths: Sequence[str | os.PathLike], out: str | os.PathLi
 
     ``fps`` defaults to the files' recorded control rate (``env_args.control_hz``), which
     it must equal when given.  The dataset is built in ``<out>.partial`` and replaces
-    ``out`` (which must be absent, empty or an earlier export) when complete.  Returns a
+    ``out`` (which must be absent or hold nothing but an earlier export) when complete.  Returns a
     summary (episodes, originals, counterparts, frames, tasks, out).
     """
     import pyarrow as pa

@@ -1,0 +1,20 @@
+"""Snakemake script for rule `export_lerobot`: forwards params to ectlab.export.lerobot."""
+
+import sys
+from pathlib import Path
+
+snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
+sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+
+from ectlab.export.lerobot import export_lerobot  # noqa: E402
+
+p = snakemake.params
+summary = export_lerobot(
+    demo_paths=list(snakemake.input.demos),
+    out=Path(snakemake.output[0]).parent.parent,   # results/export/lerobot
+    counterpart_paths=list(snakemake.input.counterparts),
+    pair_index=snakemake.input.pairs,
+    fps=p.fps,
+    repo_id=p.repo_id,
+)
+print(summary)
