@@ -234,8 +234,8 @@ def test_counterparts_link_to_their_originals(exported, sources):
     pairs = pd.read_csv(sources["pair_index"])
     base = sources["pair_index"].parent
     key = lambda p: f"{Path(p).parent.name}/{Path(p).name}"  # noqa: E731
-    want = {(key(base / cf), cd): (key(base / sf), sd, tr) for sf, sd, cf, cd, tr in
-            zip(pairs.source_file, pairs.source_demo, pairs.counterpart_file, pairs.counterpart_demo, pairs["transform"])}
+    cols = [pairs[c] for c in ("source_file", "source_demo", "counterpart_file", "counterpart_demo", "transform")]
+    want = {(key(base / cf), cd): (key(base / sf), sd, tr) for sf, sd, cf, cd, tr in zip(*cols)}
     orig = eps[eps.ectlab_source == "demo"]
     cps = eps[eps.ectlab_source == "counterpart"]
     assert len(cps) == len(want) > 0 and len(orig) == 4

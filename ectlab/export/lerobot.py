@@ -411,11 +411,12 @@ def _link(demos: list[_Episode], cps: list[_Episode], pair_index: str) -> None:
 
 
 def _fps(rates: dict[str, float], fps: float | None) -> int:
+    """The dataset's frames per second: ``fps`` or the files' one declared control rate."""
     declared = sorted(set(rates.values()))
     if len(declared) > 1:
-        first = {hz: p for p, hz in sorted(rates.items())}
+        example = {hz: p for p, hz in sorted(rates.items(), reverse=True)}    # a file of each rate
         raise ExportError("input files were recorded at different control rates: "
-                          + ", ".join(f"{hz:g} Hz ({p})" for hz, p in sorted(first.items())))
+                          + ", ".join(f"{hz:g} Hz ({p})" for hz, p in sorted(example.items())))
     if fps is None:
         if not declared:
             raise ExportError("no input file declares its control rate (env_args.control_hz); give --fps")
@@ -580,12 +581,9 @@ def export_lerobot(demo_paths: Sequence[str | os.PathLike], out: str | os.PathLi
 
     ``fps`` defaults to the files' recorded control rate (``env_args.control_hz``), which
     it must equal when given.  The dataset is built in ``<out>.partial`` and replaces
-    ``out`` (which must be absent or hold nothing but an earlier export) when complete.  Returns a
-    summary (episodes, originals, counterparts, frames, tasks, out).
+    ``out`` (which must be absent or hold nothing but an earlier export) when complete.
+    Returns a summary (episodes, originals, counterparts, frames, tasks, fps, out).
     """
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
     if not demo_paths:
         raise ExportError("no demo files given")
     if not re.fullmatch(r"[A-Za-z0-9][\w.-]*/[\w.-]+", repo_id):
@@ -626,140 +624,22 @@ def export_lerobot(demo_paths: Sequence[str | os.PathLike], out: str | os.PathLi
     tmp = out.with_name(out.name + ".partial")
     if tmp.exists():
         shutil.rmtree(tmp)
-    work = tmp / "_work"
-    for key in CAMERAS:
-        (work / key).mkdir(parents=True)
     try:
-        tables, ep_stats, columns = [], [], {k: [] for k in ("observation.state", "action", "timestamp",
-                                                               *FRAME_INT_FEATURES)}
-        hists = {key: np.zeros((3, 256), np.int64) for key in CAMERAS}
-        parts = {key: [] for key in CAMERAS}          # per camera: (episode mp4, size in MB)
-        start = 0
-        with ThreadPoolExecutor(len(CAMERAS)) as pool:
-            for path, group in itertools.groupby(episodes, key=lambda e: e.path):
-                with open_demo_file(path) as f:
-                    for e in group:
-                        g = f["data"][e.demo]
-                        T = e.length
-                        try:
-                            state = np.concatenate([np.asarray(g["obs"][k][()], np.float32) for k in STATE_KEYS], 1)
-                            action = np.asarray(g["actions"][()], np.float32)
-                            images = {key: g["obs"][ok][()] for key, ok in CAMERAS.items()}
-                        except OSError as err:
-                            raise DemoFileError(f"demo file is corrupt: {path}: data/{e.demo} ({err})") from err
-                        if not (np.isfinite(state).all() and np.isfinite(action).all()):
-                            raise ExportError(f"{path}: data/{e.demo} holds non-finite proprio or actions")
-                        frame_index = np.arange(T, dtype=np.int64)
-                        cols = {"observation.state": state, "action": action,
-                                "timestamp": (frame_index / fps).astype(np.float32), "frame_index": frame_index,
-                                "episode_index": np.full(T, e.index, np.int64),
-                                "index": np.arange(start, start + T, dtype=np.int64),
-                                "task_index": np.full(T, task_index[e.instruction], np.int64)}
-                        jobs = {key: pool.submit(encode_video, images[key], work / key / f"{e.index:06d}.mp4",
-                                                 fps, crf) for key in CAMERAS}
-                        st = {}
-                        for key in CAMERAS:
-                            h = channel_histograms(images[key])
-                            hists[key] += h
-                            st[key] = image_stats(h, T)
-                        for k, v in cols.items():
-                            st[k] = vector_stats(v)
-                            columns[k].append(v)
-                        ep_stats.append(st)
-                        tables.append(_frame_table(cols))
-                        for key, job in jobs.items():
-                            job.result()
-                            p = work / key / f"{e.index:06d}.mp4"
-                            parts[key].append((p, p.stat().st_size / 2**20))
-                        start += T
-
-        # data files, one row group per episode
-        data_files = assign_files([t.nbytes / 2**20 for t in tables], data_files_size_in_mb, chunks_size)
-        for (c, fi), items in _groups(data_files):
-            p = tmp / DATA_PATH.format(chunk_index=c, file_index=fi)
-            p.parent.mkdir(parents=True, exist_ok=True)
-            with pq.ParquetWriter(p, _data_schema(), compression="snappy") as w:
-                for i in items:
-                    w.write_table(tables[i], row_group_size=tables[i].num_rows)
-
-        # video files: the episodes of a file joined, each at [from_timestamp, to_timestamp)
-        video_meta = {}
-        for key in CAMERAS:
-            assignment = assign_files([s for _, s in parts[key]], video_files_size_in_mb, chunks_size)
-            spans = [None] * len(episodes)
-            for (c, fi), items in _groups(assignment):
-                p = tmp / VIDEO_PATH.format(video_key=key, chunk_index=c, file_index=fi)
-                p.parent.mkdir(parents=True, exist_ok=True)
-                concat_videos([parts[key][i][0] for i in items], p)
-                n = 0
-                for i in items:
-                    spans[i] = (c, fi, n / fps, (n + episodes[i].length) / fps)
-                    n += episodes[i].length
-                got = video_frame_timestamps(p)
-                if len(got) != n or np.abs(got - np.arange(n) / fps).max() > 1e-6:
-                    raise ExportError(f"{p}: expected {n} frames at k/{fps} s, ffmpeg wrote {len(got)} "
-                                      "at other times")
-            video_meta[key] = spans
-        shutil.rmtree(work)
-
-        # episode metadata
-        rows: dict[str, list] = {"episode_index": [e.index for e in episodes],
-                                 "tasks": [[e.instruction] for e in episodes],
-                                 "length": [e.length for e in episodes],
-                                 "data/chunk_index": [c for c, _ in data_files],
-                                 "data/file_index": [f for _, f in data_files]}
-        bounds = np.cumsum([0] + [e.length for e in episodes])
-        rows["dataset_from_index"] = bounds[:-1].tolist()
-        rows["dataset_to_index"] = bounds[1:].tolist()
-        for key in CAMERAS:
-            for j, name in enumerate(("chunk_index", "file_index", "from_timestamp", "to_timestamp")):
-                rows[f"videos/{key}/{name}"] = [s[j] for s in video_meta[key]]
+        conv = _convert(episodes, fps, crf, task_index, tmp / "_work")
+        data_files = _write_data(tmp, conv.tables, data_files_size_in_mb, chunks_size)
+        spans = _write_videos(tmp, conv.videos, [e.length for e in episodes], fps, video_files_size_in_mb,
+                              chunks_size)
+        shutil.rmtree(tmp / "_work")
         feats = _features(fps, shapes)
-        for k in feats:
-            for s in STAT_KEYS:
-                rows[f"stats/{k}/{s}"] = [st[k][s].tolist() for st in ep_stats]
-        ectlab_cols = {
-            "ectlab_source": ([e.kind for e in episodes], pa.string()),
-            "ectlab_suite": ([e.suite for e in episodes], pa.string()),
-            "ectlab_task": ([e.task for e in episodes], pa.string()),
-            "ectlab_file": ([e.file_key for e in episodes], pa.string()),
-            "ectlab_demo": ([e.demo for e in episodes], pa.string()),
-            "ectlab_source_file": ([e.source.file_key if e.source else None for e in episodes], pa.string()),
-            "ectlab_source_demo": ([e.source.demo if e.source else None for e in episodes], pa.string()),
-            "ectlab_counterpart_of": ([e.source.index if e.source else -1 for e in episodes], pa.int64()),
-            "ectlab_transform": ([e.transform for e in episodes], pa.string()),
-            "ectlab_counterpart_episodes": ([list(e.counterparts) for e in episodes], pa.list_(pa.int64())),
-        }
-        types = {"tasks": pa.list_(pa.string())}
-        types.update({k: pa.int64() for k in rows if k.endswith("_index") or k == "length"})
-        types.update({k: pa.float64() for k in rows if k.endswith("_timestamp")})
-
-        def table_of(cols: dict[str, list]) -> "pa.Table":
-            return pa.Table.from_arrays([pa.array(v, types.get(k)) for k, v in cols.items()], names=list(cols))
-
-        per_row = table_of(rows).nbytes / len(episodes) / 2**20
-        meta_files = assign_files([per_row] * len(episodes), data_files_size_in_mb, chunks_size)
-        rows["meta/episodes/chunk_index"] = [c for c, _ in meta_files]
-        rows["meta/episodes/file_index"] = [f for _, f in meta_files]
-        types.update({"meta/episodes/chunk_index": pa.int64(), "meta/episodes/file_index": pa.int64()})
-        types.update({k: t for k, (_, t) in ectlab_cols.items()})
-        rows.update({k: v for k, (v, _) in ectlab_cols.items()})
-        table = table_of(rows)
-        for (c, fi), items in _groups(meta_files):
-            p = tmp / EPISODES_PATH.format(chunk_index=c, file_index=fi)
-            p.parent.mkdir(parents=True, exist_ok=True)
-            pq.write_table(table.slice(items[0], len(items)), p, compression="snappy")
-
-        # tasks, statistics, info, card
+        _write_episodes(tmp, episodes, data_files, spans, conv.stats, list(feats), data_files_size_in_mb,
+                        chunks_size)
         _write_tasks(tmp / TASKS_PATH, tasks)
-        stats = {}
-        for key in CAMERAS:
-            stats[key] = image_stats(hists[key], int(bounds[-1]))
-        for k, v in columns.items():
-            stats[k] = vector_stats(np.concatenate(v))
+        n_frames = sum(e.length for e in episodes)
+        stats = {key: image_stats(conv.hists[key], n_frames) for key in CAMERAS}
+        stats.update({k: vector_stats(np.concatenate(v)) for k, v in conv.columns.items()})
         _write_json(tmp / STATS_PATH, _stats_json({k: stats[k] for k in feats}))
         info = {"codebase_version": CODEBASE_VERSION, "robot_type": ROBOT_TYPE,
-                "total_episodes": len(episodes), "total_frames": int(bounds[-1]), "total_tasks": len(tasks),
+                "total_episodes": len(episodes), "total_frames": n_frames, "total_tasks": len(tasks),
                 "chunks_size": int(chunks_size), "data_files_size_in_mb": data_files_size_in_mb,
                 "video_files_size_in_mb": video_files_size_in_mb, "fps": fps,
                 "splits": {"train": f"0:{len(episodes)}"}, "data_path": DATA_PATH, "video_path": VIDEO_PATH,
@@ -773,7 +653,147 @@ def export_lerobot(demo_paths: Sequence[str | os.PathLike], out: str | os.PathLi
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return {"episodes": len(episodes), "originals": len(demos), "counterparts": len(cps),
-            "frames": int(bounds[-1]), "tasks": len(tasks), "fps": fps, "out": str(out)}
+            "frames": n_frames, "tasks": len(tasks), "fps": fps, "out": str(out)}
+
+
+@dataclass
+class _Converted:
+    """Everything read from the episodes, in episode order."""
+
+    tables: list        # each episode's frame rows (pyarrow Table)
+    stats: list         # each episode's {feature: {stat: array}}
+    columns: dict       # frame feature -> each episode's values (for the dataset statistics)
+    hists: dict         # camera key -> (3, 256) pixel counts over all frames
+    videos: dict        # camera key -> each episode's (mp4 path, size in MB)
+
+
+def _convert(episodes: list[_Episode], fps: int, crf: int, task_index: dict[str, int], work: Path) -> _Converted:
+    """Read every episode once: frame rows, per-episode statistics, one mp4 per camera."""
+    for key in CAMERAS:
+        (work / key).mkdir(parents=True)
+    conv = _Converted([], [], {k: [] for k in _data_schema().names}, {k: np.zeros((3, 256), np.int64) for k in CAMERAS},
+                      {k: [] for k in CAMERAS})
+    start = 0
+    with ThreadPoolExecutor(len(CAMERAS)) as pool:          # the cameras encode in parallel
+        for path, group in itertools.groupby(episodes, key=lambda e: e.path):
+            with open_demo_file(path) as f:
+                for e in group:
+                    g, T = f["data"][e.demo], e.length
+                    try:
+                        state = np.concatenate([np.asarray(g["obs"][k][()], np.float32) for k in STATE_KEYS], 1)
+                        action = np.asarray(g["actions"][()], np.float32)
+                        images = {key: g["obs"][ok][()] for key, ok in CAMERAS.items()}
+                    except OSError as err:
+                        raise DemoFileError(f"demo file is corrupt: {path}: data/{e.demo} ({err})") from err
+                    if not (np.isfinite(state).all() and np.isfinite(action).all()):
+                        raise ExportError(f"{path}: data/{e.demo} holds non-finite proprio or actions")
+                    mp4 = {key: work / key / f"{e.index:06d}.mp4" for key in CAMERAS}
+                    jobs = [pool.submit(encode_video, images[key], mp4[key], fps, crf) for key in CAMERAS]
+                    frame_index = np.arange(T, dtype=np.int64)
+                    cols = {"observation.state": state, "action": action,
+                            "timestamp": (frame_index / fps).astype(np.float32), "frame_index": frame_index,
+                            "episode_index": np.full(T, e.index, np.int64),
+                            "index": np.arange(start, start + T, dtype=np.int64),
+                            "task_index": np.full(T, task_index[e.instruction], np.int64)}
+                    st = {}
+                    for key in CAMERAS:
+                        h = channel_histograms(images[key])
+                        conv.hists[key] += h
+                        st[key] = image_stats(h, T)
+                    for k, v in cols.items():
+                        st[k] = vector_stats(v)
+                        conv.columns[k].append(v)
+                    conv.stats.append(st)
+                    conv.tables.append(_frame_table(cols))
+                    for job in jobs:
+                        job.result()
+                    for key in CAMERAS:
+                        conv.videos[key].append((mp4[key], mp4[key].stat().st_size / 2**20))
+                    start += T
+    return conv
+
+
+def _write_data(root: Path, tables: list, limit_mb: float, chunks_size: int) -> list[tuple[int, int]]:
+    """The frame rows, one row group per episode; returns each episode's (chunk, file)."""
+    import pyarrow.parquet as pq
+    files = assign_files([t.nbytes / 2**20 for t in tables], limit_mb, chunks_size)
+    for (c, fi), items in _groups(files):
+        p = root / DATA_PATH.format(chunk_index=c, file_index=fi)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        with pq.ParquetWriter(p, _data_schema(), compression="snappy") as w:
+            for i in items:
+                w.write_table(tables[i], row_group_size=tables[i].num_rows)
+    return files
+
+
+def _write_videos(root: Path, videos: dict, lengths: list[int], fps: int, limit_mb: float,
+                  chunks_size: int) -> dict[str, list[tuple]]:
+    """Join each camera's episode mp4s into its files; returns, per camera, each episode's
+    (chunk, file, from_timestamp, to_timestamp)."""
+    spans = {}
+    for key, parts in videos.items():
+        files = assign_files([size for _, size in parts], limit_mb, chunks_size)
+        spans[key] = [None] * len(parts)
+        for (c, fi), items in _groups(files):
+            p = root / VIDEO_PATH.format(video_key=key, chunk_index=c, file_index=fi)
+            p.parent.mkdir(parents=True, exist_ok=True)
+            concat_videos([parts[i][0] for i in items], p)
+            n = 0
+            for i in items:
+                spans[key][i] = (c, fi, n / fps, (n + lengths[i]) / fps)
+                n += lengths[i]
+            got = video_frame_timestamps(p)
+            if len(got) != n or np.abs(got - np.arange(n) / fps).max() > 1e-6:
+                raise ExportError(f"{p}: expected {n} frames at k/{fps} s, ffmpeg wrote {len(got)} frames "
+                                  "at other times")
+    return spans
+
+
+def _write_episodes(root: Path, episodes: list[_Episode], data_files: list, spans: dict, ep_stats: list,
+                    features: list[str], limit_mb: float, chunks_size: int) -> None:
+    """``meta/episodes/``: LeRobot's per-episode columns, then the ectlab ones."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    bounds = np.cumsum([0] + [e.length for e in episodes]).tolist()
+    cols: dict[str, tuple[list, object]] = {
+        "episode_index": ([e.index for e in episodes], pa.int64()),
+        "tasks": ([[e.instruction] for e in episodes], pa.list_(pa.string())),
+        "length": ([e.length for e in episodes], pa.int64()),
+        "data/chunk_index": ([c for c, _ in data_files], pa.int64()),
+        "data/file_index": ([f for _, f in data_files], pa.int64()),
+        "dataset_from_index": (bounds[:-1], pa.int64()),
+        "dataset_to_index": (bounds[1:], pa.int64()),
+    }
+    for key, sp in spans.items():
+        for j, (name, t) in enumerate((("chunk_index", pa.int64()), ("file_index", pa.int64()),
+                                       ("from_timestamp", pa.float64()), ("to_timestamp", pa.float64()))):
+            cols[f"videos/{key}/{name}"] = ([s[j] for s in sp], t)
+    for k in features:
+        for s in STAT_KEYS:
+            cols[f"stats/{k}/{s}"] = ([st[k][s].tolist() for st in ep_stats], None)     # list types inferred
+    n = len(episodes)
+    per_row = pa.table({k: pa.array(v, t) for k, (v, t) in cols.items()}).nbytes / n / 2**20
+    files = assign_files([per_row] * n, limit_mb, chunks_size)
+    src = [e.source for e in episodes]
+    cols.update({
+        "meta/episodes/chunk_index": ([c for c, _ in files], pa.int64()),
+        "meta/episodes/file_index": ([f for _, f in files], pa.int64()),
+        "ectlab_source": ([e.kind for e in episodes], pa.string()),
+        "ectlab_suite": ([e.suite for e in episodes], pa.string()),
+        "ectlab_task": ([e.task for e in episodes], pa.string()),
+        "ectlab_file": ([e.file_key for e in episodes], pa.string()),
+        "ectlab_demo": ([e.demo for e in episodes], pa.string()),
+        "ectlab_source_file": ([s.file_key if s else None for s in src], pa.string()),
+        "ectlab_source_demo": ([s.demo if s else None for s in src], pa.string()),
+        "ectlab_counterpart_of": ([s.index if s else -1 for s in src], pa.int64()),
+        "ectlab_transform": ([e.transform for e in episodes], pa.string()),
+        "ectlab_counterpart_episodes": ([list(e.counterparts) for e in episodes], pa.list_(pa.int64())),
+    })
+    table = pa.table({k: pa.array(v, t) for k, (v, t) in cols.items()})
+    for (c, fi), items in _groups(files):
+        p = root / EPISODES_PATH.format(chunk_index=c, file_index=fi)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        pq.write_table(table.slice(items[0], len(items)), p, compression="snappy")
 
 
 def main(argv: list[str] | None = None) -> int:
