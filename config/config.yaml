@@ -109,3 +109,14 @@ stats:                   # statistics of the paper tables and figures (paper App
   seed: 0                # bootstrap seed; each interval derives its own generator from it
   alpha: 0.05            # intervals have coverage 1 - alpha (Wilson, Newcombe, bootstrap)
   main_scale: 100        # data scale (% of demos) of the main tables
+
+mech:                    # mechanistic diagnostics (paper Sec. 4, App. D); target `mech`, NOT part of `all`
+                         # (the default run is already at its 2-core time budget)
+  suite: goal            # suite of the diagnosis models (must be one of `suites`)
+  tasks: 10              # the diagnosis models train on the first N tasks of the suite: N readout candidates
+  archs: [prefix, cross] # one Standard diagnosis model per family (100% data, the training recipe above)
+  train_seed: 0          # training seed of the diagnosis models
+  cells: [id, sem, swap, task]  # cells they are rolled out on; other-task retrievals become readout queries
+  episodes_per_task: 10  # stored episodes per task and cell of the diagnosis suite
+  min_queries: 20        # fewer other-task retrievals than this: the Task-cell failures are added (tables say so)
+  injection_rollouts: 4  # rollouts per (source, target) pair and condition of the persistent injection

@@ -52,3 +52,6 @@ training:
 
 eval:
   episodes_per_task: 50        # N = 500 per suite and cell, as in the paper
+
+mech:
+  episodes_per_task: 50        # stored episodes per task and cell of the diagnosis suite, as in eval

@@ -51,3 +51,9 @@ eval:
   probe_episodes_per_rule: 1
   n_envs: 4
   horizon: 20
+
+mech:
+  tasks: 3
+  cells: [id, task]
+  episodes_per_task: 1
+  injection_rollouts: 1

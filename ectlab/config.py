@@ -133,6 +133,12 @@ def _semantic_checks(cfg: dict) -> list[str]:
             f"config key 'demos.n_per_task': {cfg['demos']['n_per_task']} demos leave none to train on "
             f"after training.heldout_per_task={tr['heldout_per_task']} are held out"
         )
+    mech = cfg["mech"]
+    if mech["injection_rollouts"] > mech["episodes_per_task"]:
+        problems.append(
+            f"config key 'mech.injection_rollouts': {mech['injection_rollouts']} rollouts per pair need as many "
+            f"stored id episodes per task, but mech.episodes_per_task={mech['episodes_per_task']}"
+        )
     return problems
 
 

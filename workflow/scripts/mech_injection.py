@@ -1,0 +1,22 @@
+"""Snakemake script for rule `mech_injection`: persistent injection, one diagnosis model."""
+
+import os
+import sys
+
+snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+os.environ["OMP_NUM_THREADS"] = str(snakemake.threads)
+log = open(snakemake.log[0], "w", buffering=1)
+os.dup2(log.fileno(), 1)
+os.dup2(log.fileno(), 2)
+sys.stdout = sys.stderr = log
+
+from ectlab.mech.pipeline import injection_job  # noqa: E402
+
+p = snakemake.params
+print(injection_job(policy_path=snakemake.input.policy, episode_file=snakemake.input.episodes,
+                    embeddings=snakemake.input.embeddings, records_out=snakemake.output.records,
+                    out_path=snakemake.output.outcomes, suite=p.suite, tasks=list(p.tasks),
+                    n_rollouts=p.n_rollouts, n_envs=p.n_envs, n_exec=p.n_exec, settle_steps=p.settle_steps,
+                    horizon=p.horizon, terminate_on_success=p.terminate_on_success,
+                    torch_threads=p.torch_threads, seed=p.seed, model_info=dict(p.model_info)))
