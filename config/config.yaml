@@ -116,7 +116,8 @@ mech:                    # mechanistic diagnostics (paper Sec. 4, App. D); targe
   tasks: 10              # the diagnosis models train on the first N tasks of the suite: N readout candidates
   archs: [prefix, cross] # one Standard diagnosis model per family (100% data, the training recipe above)
   train_seed: 0          # training seed of the diagnosis models
-  cells: [id, sem, swap, task]  # cells they are rolled out on; other-task retrievals become readout queries
+  cells: [sem, task]     # cells they are rolled out on: their other-task retrievals under the cell's new wording
+                         # become readout queries (id, swap, obj, env deliver the source wording)
   episodes_per_task: 10  # stored episodes per task and cell of the diagnosis suite
   min_queries: 20        # fewer other-task retrievals than this: the Task-cell failures are added (tables say so)
   injection_rollouts: 4  # rollouts per (source, target) pair and condition of the persistent injection

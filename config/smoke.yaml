@@ -54,6 +54,6 @@ eval:
 
 mech:
   tasks: 3
-  cells: [id, task]
+  cells: [task]
   episodes_per_task: 1
   injection_rollouts: 1

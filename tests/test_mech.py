@@ -154,26 +154,38 @@ def test_readout_ranks_the_matching_instruction_first(policy, episodes, table, o
 
 def test_executed_task_from_a_scripted_other_task_retrieval(episodes):
     """The expert carrying out goal_02 (mug on the plate) in a goal_01 Task-cell episode is an
-    other-task retrieval whose executed task is goal_02."""
+    other-task retrieval whose executed task is goal_02; the same in an id episode (source
+    wording delivered) is labelled alike but is no readout query."""
     from ectlab.eval.labels import DemoBank, Trajectory, label_records
     from ectlab.eval.scripted import ScriptedPolicy, plan_for_episode
-    ep = episodes["task"][0]
-    plan = plan_for_episode(ep, goals=get_task("goal", "goal_02").goals, settle_steps=SETTLE)
-    rec = evaluate(ScriptedPolicy({ep.key: plan}, n_exec=8, horizon=16), [ep],
-                   RolloutConfig(horizon=len(plan) + 20, settle_steps=SETTLE, n_exec=8, n_envs=1),
-                   model_info={"arch": "scripted"})[0]
+    ep, same_text = episodes["task"][0], episodes["goal_01"][0]
+    plans = {e.key: plan_for_episode(e, goals=get_task("goal", "goal_02").goals, settle_steps=SETTLE)
+             for e in (ep, same_text)}
+    recs = evaluate(ScriptedPolicy(plans, n_exec=8, horizon=16), [ep, same_text],
+                    RolloutConfig(horizon=max(map(len, plans.values())) + 20, settle_steps=SETTLE, n_exec=8,
+                                  n_envs=2), model_info={"arch": "scripted"})
+    rec = recs[0]
     import pandas as pd
-    records = pd.DataFrame([rec])
+    records = pd.DataFrame(recs)
     # a bank with one straight-line "demonstration" per task: the choice decides, not the bank
     line = lambda z: Trajectory(np.linspace([0, 0, z], [0.1, 0.1, z], 10), np.zeros(10))   # noqa: E731
     bank = DemoBank([(t, line(0.1 * i)) for i, t in enumerate(TASKS) for _ in range(2)])
     labels = label_records(records, bank, trained_tasks=TASKS)
-    assert labels.coarse_label.iloc[0] == "other_task_retrieval"
-    assert readout.matching_tasks(rec, TASKS) == ["goal_02"]
-    qs = readout.select_queries(records, labels, {ep.key: ep}, TASKS, bank, min_queries=1)
-    assert [(q.kind, q.source_task, q.executed_task) for q in qs] == [("other_task_retrieval", "goal_01", "goal_02")]
+    assert labels.coarse_label.tolist() == ["other_task_retrieval"] * 2
+    assert readout.matching_tasks(rec, TASKS) == ["goal_02"] == readout.matching_tasks(recs[1], TASKS)
+    eps = {ep.key: ep, same_text.key: same_text}
+    qs = readout.select_queries(records, labels, eps, TASKS, bank, min_queries=1)
+    assert [(q.key, q.kind, q.source_task, q.executed_task) for q in qs] == [
+        (ep.key, "other_task_retrieval", "goal_01", "goal_02")]
+    assert qs[0].instruction == ep.instruction != get_task("goal", "goal_01").instruction
     with pytest.raises(KeyError, match="no stored episode"):
         readout.select_queries(records, labels, {}, TASKS, bank, min_queries=1)
+    # no other-task retrieval: the Task-cell failure is added, its executed task the nearest demo's
+    collapsed = labels.assign(coarse_label="collapse")
+    assert readout.select_queries(records, collapsed, eps, TASKS, bank, min_queries=0) == []
+    fb = readout.select_queries(records, collapsed, eps, TASKS, bank, min_queries=1)
+    dist = readout.task_distances(rec, bank, TASKS)
+    assert [(q.key, q.kind, q.executed_task) for q in fb] == [(ep.key, "task_failure", min(dist, key=dist.get))]
 
 
 # ----------------------------------------------------------------------------- patching

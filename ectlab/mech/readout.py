@@ -2,8 +2,11 @@
 
 Queries.  Rollouts of one model on one suite whose behaviour label is
 ``other_task_retrieval`` (:mod:`ectlab.eval.labels`: the rollout carried out another
-demonstrated task).  When fewer than ``min_queries`` exist, the suite's Task-cell
-failures are added (``kind = "task_failure"``); the tables say how many of each.
+demonstrated task) and whose delivered instruction is a perturbed one, i.e. not the source
+task's training instruction (the paper's ``q = (s_src, l_pert)``; with the source wording
+the query would coincide with the source candidate).  When fewer than ``min_queries``
+exist, the suite's Task-cell failures are added (``kind = "task_failure"``); the tables
+say how many of each.
 
 Executed task.  For an other-task retrieval with choice events, the trained task whose
 slot-mapped choice the rollout made (the rule of :func:`ectlab.eval.labels.choice_label`);
@@ -244,12 +247,15 @@ def executed_task(record: Mapping, label: str, trained_tasks: Sequence[str], ban
 
 def select_queries(records, labels, episodes: Mapping[str, object], trained_tasks: Sequence[str], bank,
                    min_queries: int = 20, fallback_cell: str = "task") -> list[Query]:
-    """The readout queries of one model on one suite (module docstring), in record order.
+    """The readout queries of one model on one suite (module docstring), in record order:
+    other-task retrievals under a perturbed instruction, then (if fewer than ``min_queries``)
+    the ``fallback_cell`` failures.
 
     ``records``: the model's rollout records (DataFrame), ``labels``: their behaviour labels
     (:func:`ectlab.eval.labels.label_records`), ``episodes``: {episode key: Episode} of the
     stored episodes the records came from; ``bank``: the suite's DemoBank."""
     from ..eval.labels import has_choice_events
+    from ..tasks.suites import get_task
     events = has_choice_events(records)
     key_cols = ["suite", "task", "cell", "episode"]
     lab = {tuple(r[k] for k in key_cols): r for r in labels.to_dict("records")}
@@ -265,13 +271,17 @@ def select_queries(records, labels, episodes: Mapping[str, object], trained_task
         exe = executed_task(rec, label, trained, bank, events)
         return Query(episodes[k], kind, str(rec["task"]), exe, str(rec["instruction"]))
 
+    def perturbed(rec):
+        return str(rec["instruction"]) != get_task(str(rec["suite"]), str(rec["task"])).instruction
+
     def label_of(rec):
         row = lab.get(tuple(rec[c] for c in key_cols))
         if row is None:
             raise KeyError(f"no behaviour label for record {tuple(rec[c] for c in key_cols)}")
         return row["coarse_label"]
 
-    out = [build(r, QUERY_LABEL) for r in rows if label_of(r) == QUERY_LABEL and str(r["task"]) in trained]
+    out = [build(r, QUERY_LABEL) for r in rows
+           if label_of(r) == QUERY_LABEL and str(r["task"]) in trained and perturbed(r)]
     if len(out) < min_queries:
         have = {q.key for q in out}
         out += [build(r, "task_failure") for r in rows
