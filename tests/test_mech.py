@@ -235,16 +235,20 @@ def test_patching_tables_on_known_decodes():
     assert first == pytest.approx(0.25 * np.sqrt(7)) and chunk == pytest.approx(0.25 * np.sqrt(14))
     assert patching.l2_improvements(row, "e") == (0.0, 0.0)
     sp = patching.specificity(row)
-    # only the source patch moves (+0.25 everywhere): aligned with +1 (cos 1), against -1 (cos -1), toward 0 (cos -1)
-    assert sp["cosine"] == pytest.approx(((1 + 0 + 0) / 3, (-1 - 1 + 0 + 0 + 0 + 0) / 6))
+    # only the source patch moves (+0.25 everywhere): along the source chunk (+1: cos 1), against the
+    # executed one (-1: cos -1), none along the zero chunk; toward each expert from 0.5: +1, -1, -1
+    assert sp["cosine"] == pytest.approx(((1 + 0 + 0) / 3, (-1 + 0 + 0 + 0 + 0 + 0) / 6))
+    assert sp["cosine_toward"] == pytest.approx(((1 + 0 + 0) / 3, (-1 - 1 + 0 + 0 + 0 + 0) / 6))
+    assert sp["projection"] == pytest.approx(((0.25 * np.sqrt(14) + 0 + 0) / 3, -0.25 * np.sqrt(14) / 6))
     tab = patching.patching_table([row, dict(row)], B=200)
     src = tab[tab.target == "source"].iloc[0]
     assert src.first_l2_impr == pytest.approx(0.25 * np.sqrt(7), abs=1e-6) and src.first_pos_frac == 1.0
     assert src.first_lo == pytest.approx(src.first_hi, abs=1e-6)          # identical rows: a degenerate interval
     assert tab[tab.target == "executed"].iloc[0].chunk_pos_frac == 0.0
     spec = patching.specificity_table([row], B=200)
-    cos = spec[spec.measure == "cosine"].iloc[0]
+    cos = spec[spec.measure == "cosine_toward"].iloc[0]
     assert cos.specificity == pytest.approx(1 / 3 + 1 / 3, abs=1e-6)
+    assert list(spec.measure) == list(patching.SPECIFICITY_MEASURES)
     m, lo, hi = patching.bootstrap_mean([0.0, 1.0, 2.0, 3.0], 500, 0)
     assert m == 1.5 and 0.0 <= lo < 1.5 < hi <= 3.0
     assert patching.bootstrap_mean([0.0, 1.0, 2.0, 3.0], 500, 0) == (m, lo, hi)        # seeded

@@ -139,3 +139,20 @@ def test_per_suite_task_counts(tmp_path):
     assert job_counts(out)["demos"] == 2 + 3
     assert "results/demos/goal/goal_02.hdf5" in out and "results/demos/goal/goal_03.hdf5" not in out
     assert "results/demos/spatial/spatial_02.hdf5" not in out
+
+
+def test_mech_target_is_separate_from_all():
+    """`mech` plans the diagnosis models and the three analyses; `all` plans none of them."""
+    res = snakemake("-n", "mech", "--configfile", "config/smoke.yaml")
+    out = res.stdout + res.stderr
+    assert res.returncode == 0, out
+    counts = job_counts(out)
+    for rule in ("mech_train", "mech_evaluate", "mech_labels", "mech_readout", "mech_patching", "mech_injection"):
+        assert counts[rule] == 2, (rule, counts)           # one per family
+    assert counts["mech"] == counts["mech_readout_table"] == counts["mech_readout_figure"] == 1
+    n_tasks = yaml.safe_load((REPO / "config" / "smoke.yaml").read_text())["mech"]["tasks"]
+    assert counts["demos"] == n_tasks                       # the diagnosis suite's tasks, nothing of the grid
+    assert f"results/demos/goal/goal_{n_tasks - 1:02d}.hdf5" in out and "train" not in counts
+    res = snakemake("-n", "all", "--configfile", "config/smoke.yaml")
+    assert res.returncode == 0, res.stderr
+    assert not re.search(r"^rule mech", res.stdout + res.stderr, re.M)

@@ -20,10 +20,12 @@ command.
   for the first step (7-d) and the whole chunk (H x 7), patching the source task's cache
   toward the source expert and the executed task's toward the executed expert; positive
   means the patch moved the decode toward that expert.
-* Target specificity: the patch-induced displacement ``A_patch(c) - A_nat`` against the
-  direction toward each expert, ``A_T - A_nat``: cosine alignment (and the projection
-  length along that direction), own target (T = c) vs off-target (mean over T != c),
-  aggregated per query before the bootstrap.
+* Target specificity: the patch-induced displacement ``D_c = A_patch(c) - A_nat`` (H x A,
+  flattened) against each task T's expert chunk: ``cosine`` = cos(D_c, A_T) (the paper's
+  alignment with the expert chunk), ``cosine_toward`` = cos(D_c, A_T - A_nat) (alignment
+  with the direction from the natural decode to the expert), ``projection`` = the length
+  of D_c along A_T; own target (T = c) vs off-target (mean over T != c), aggregated per
+  query before the bootstrap.
 
 Intervals are percentile bootstraps over queries (rollouts), seeded.
 """
@@ -37,7 +39,7 @@ import torch
 from ..seeding import derive_seed
 from .cache import observation_batch, patch_layers, patch_scopes, stack_observations
 
-SPECIFICITY_MEASURES = ("cosine", "projection")
+SPECIFICITY_MEASURES = ("cosine", "cosine_toward", "projection")
 
 
 def query_noise(seed: int, key: str, horizon: int, action_dim: int) -> torch.Tensor:
@@ -119,20 +121,24 @@ def l2_improvements(row, target: str) -> tuple[float, float]:
 
 
 def specificity(row, eps: float = 1e-12) -> dict[str, tuple[float, float]]:
-    """{measure: (own target, off-target)} of one row: the displacement ``A_patch(c) - A_nat``
-    against ``A_T - A_nat``, cosine and projection length, own = mean over c of T = c,
-    off = mean over c and T != c (module docstring)."""
+    """{measure: (own target, off-target)} of one row (:data:`SPECIFICITY_MEASURES`, module
+    docstring): own = mean over candidates c of T = c, off = mean over c and T != c; a zero
+    vector has cosine 0."""
     nat, pat, exp = _arrays(row)
     c = pat.shape[0]
-    disp = (pat - nat[None]).reshape(c, -1)                           # (C, H*A)
-    toward = (exp - nat[None]).reshape(c, -1)                         # (C, H*A), T along rows
-    tn = np.linalg.norm(toward, axis=1)
-    dn = np.linalg.norm(disp, axis=1)
-    proj = disp @ toward.T / np.maximum(tn[None], eps)               # (c, T)
-    cos = proj / np.maximum(dn[:, None], eps)
+    disp = (pat - nat[None]).reshape(c, -1)                           # (C, H*A), patched candidate c
+    chunk = exp.reshape(c, -1)                                        # (C, H*A), expert of task T
+    toward = (exp - nat[None]).reshape(c, -1)                         # (C, H*A)
+    dn = np.linalg.norm(disp, axis=1)[:, None]
+
+    def along(v):                                                     # (c, T) length of D_c along v_T
+        return disp @ v.T / np.maximum(np.linalg.norm(v, axis=1)[None], eps)
+    proj = along(chunk)
+    mats = {"cosine": proj / np.maximum(dn, eps), "cosine_toward": along(toward) / np.maximum(dn, eps),
+            "projection": proj}
     off = ~np.eye(c, dtype=bool)
     out = {}
-    for name, m in (("cosine", cos), ("projection", proj)):
+    for name, m in mats.items():
         out[name] = (float(np.mean(np.diag(m))), float(m[off].mean()) if c > 1 else float("nan"))
     return out
 

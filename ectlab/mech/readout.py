@@ -320,7 +320,7 @@ def readout_rows(policy, queries: Sequence[Query], candidates: Sequence[tuple[st
     n_layers = len(policy.prefix_layers) if policy_family(policy) == "prefix" else len(policy.backbone)
     names = variant_names(n_layers)
     dists: dict[str, dict[str, np.ndarray]] = {"scene_matched": {}, "mixed_scene": {}}
-    per_query: dict[str, list] = {m: {n: [] for n in names} for m in dists}
+    per_query: dict[str, dict[str, list]] = {m: {n: [] for n in names} for m in dists}
     for q in queries:
         o = obs.get(q.episode)
         qrep = encode_inputs(policy, [(o, q.instruction)], lang, batch_size)
