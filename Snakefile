@@ -40,6 +40,7 @@ include: "workflow/rules/counterparts.smk"
 include: "workflow/rules/train.smk"
 include: "workflow/rules/eval.smk"
 include: "workflow/rules/report.smk"
+include: "workflow/rules/layout.smk"
 
 
 rule all:

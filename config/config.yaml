@@ -115,3 +115,33 @@ stats:                   # statistics of the paper tables and figures (paper App
   seed: 0                # bootstrap seed; each interval derives its own generator from it
   alpha: 0.05            # intervals have coverage 1 - alpha (Wilson, Newcombe, bootstrap)
   main_scale: 100        # data scale (% of demos) of the main tables
+
+layout_study:            # the fixed-budget layout study (paper Sec. 5.3, App. H.1: the UR5e analog) and the
+                         # CALVIN analog on its multi-layout data (ectlab.layout_study); target `layout_study`,
+                         # not part of `all` (about 50 CPU-minutes at these sizes, see README)
+  budget: 64             # B: demonstrations per main model (multiple of 16: 4 objects x 4 layouts). Standard:
+                         # B/4 per object in the original layout; ECT: B/16 per object in each of the 4 layouts
+  seeds: [0]             # training seeds of every model (one job per model and seed; the paper: one model per row)
+  companions: true       # train the Swap companions (each ECT model without the layout that coincides with the
+                         # swapped configuration, the y-mirror); false: the ECT rows' Swap entries stay empty
+  calvin: true           # train the CALVIN analog's two constructed-counterpart models (its other two rows reuse
+                         # the ECT data and ECT data + ECT loss models, whose data and method are the same)
+  transforms:            # CALVIN analog: transforms of the constructed counterparts (mirrors through
+                         # counterparts.center), applied to every demo of every layout, replayed and filtered
+    - {name: mirror_x, mirror: x, shift: [0.0, 0.0]}
+    - {name: mirror_y, mirror: y, shift: [0.0, 0.0]}
+    - {name: mirror_xy, mirror: xy, shift: [0.0, 0.0]}
+  waypoint_noise: 0.005  # m, noise on the scripted expert's waypoints (as demos.waypoint_noise)
+  max_attempts_factor: 3 # attempts cap per (task, layout) file = factor x demos needed
+  steps: 5000            # optimiser updates of every model (compute-matched; lr, warm-up, EMA, recipe: training.*)
+  batch_size: 32         # examples per update (paired modes: 16 pairs)
+  episodes:              # stored evaluation episodes per cell (App. H.1 counts in brackets)
+    id: 5                # per object, original layout (10)
+    sem: 3               # per object, paraphrased instruction (5)
+    attribute: 3         # per variant: the white jar / the white basket (5)
+    unseen_pos: 5        # per object, every entity in no training layout (10)
+    unseen_obj_pos: 5    # the white jar at unseen positions (10)
+    swap: 5              # per target (can, jar), the two exchanged in the original layout (10)
+  unseen_min_distance: 0.08  # m: an unseen placement lies farther than this from its own position in every layout
+  horizon: 300           # policy steps per episode (the expert's demos take about 120-145 steps)
+  oracle_min_rate: 0.9   # the study's oracle check fails, naming the cell, below this oracle success

@@ -52,3 +52,10 @@ training:
 
 eval:
   episodes_per_task: 50        # N = 500 per suite and cell, as in the paper
+
+layout_study:            # the paper's UR5e sizes (App. H.1)
+  budget: 400            # 100 per object in one layout, or 25 per object in each of four layouts
+  seeds: [0]             # one model per row, as the paper
+  steps: 30000
+  batch_size: 64
+  episodes: {id: 10, sem: 5, attribute: 5, unseen_pos: 10, unseen_obj_pos: 10, swap: 10}

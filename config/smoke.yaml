@@ -51,3 +51,11 @@ eval:
   probe_episodes_per_rule: 1
   n_envs: 4
   horizon: 20
+
+layout_study:            # tiny sizes: one demo per object and mirrored layout
+  budget: 16             # B (multiple of 16): 4 per object in the original layout, 1 per object and layout for ECT
+  seeds: [0]
+  steps: 4
+  batch_size: 8
+  episodes: {id: 1, sem: 1, attribute: 1, unseen_pos: 1, unseen_obj_pos: 1, swap: 1}
+  horizon: 20            # policy steps per episode

@@ -252,3 +252,52 @@ def test_table_counts_companions_and_wilson():
     assert "2/5$^\\dagger$" in layout_table_latex(df)
     with pytest.raises(ValueError, match="lack columns"):
         layout_table(rec.drop(columns="cell"))
+
+
+# ----------------------------------------------------------------------------- config + workflow
+def test_config_block_validates_and_sizes():
+    from pathlib import Path
+
+    from ectlab.config import ConfigError, load_config, validate_config
+    repo = Path(__file__).resolve().parents[1]
+    d = load_config(repo / "config" / "config.yaml")["layout_study"]
+    assert d == validate_config({})["layout_study"] and d["budget"] == 64 and d["seeds"] == [0]
+    assert load_config(repo / "config" / "smoke.yaml")["layout_study"]["budget"] == 16
+    assert load_config(repo / "config" / "paper.yaml")["layout_study"]["budget"] == 400
+    with pytest.raises(ConfigError, match="layout_study.budget"):
+        validate_config({"layout_study": {"budget": 40}})
+    with pytest.raises(ConfigError, match="layout_study.episodes"):
+        validate_config({"layout_study": {"episodes": {"unseen": 3}}})
+
+
+def _dry_run(*args):
+    import os
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+    repo = Path(__file__).resolve().parents[1]
+    exe = Path(sys.executable).with_name("snakemake")
+    env = dict(os.environ, PYTHONPATH=str(repo))
+    res = subprocess.run([str(exe), "-n", "--forceall", *args], cwd=repo, env=env, capture_output=True, text=True,
+                         timeout=300)
+    out = res.stdout + res.stderr
+    assert res.returncode == 0, out
+    counts = {}
+    for line in out.split("Job stats:", 1)[1].splitlines()[3:]:
+        m = re.fullmatch(r"(\S+)\s+(\d+)", line.strip())
+        if not m:
+            break
+        counts[m.group(1)] = int(m.group(2))
+    return counts
+
+
+def test_dry_run_layout_study_target(tmp_path):
+    c = _dry_run("layout_study", "--configfile", "config/smoke.yaml")
+    assert c["layout_demos"] == c["layout_counterparts"] == 16
+    assert c["layout_train"] == c["layout_evaluate"] == 8 and c["layout_episodes"] == 6
+    assert c["layout_natural_pairs"] == 2 and c["layout_table"] == c["layout_study"] == 1
+    (tmp_path / "c.yaml").write_text("layout_study:\n  companions: false\n  calvin: false\n  seeds: [0, 1]\n")
+    c = _dry_run("layout_study", "--configfile", "config/smoke.yaml", str(tmp_path / "c.yaml"))
+    assert c["layout_train"] == 8 and "layout_counterparts" not in c and c["layout_natural_pairs"] == 1
+    assert not any(k.startswith("layout") for k in _dry_run("all", "--configfile", "config/smoke.yaml"))

@@ -89,10 +89,10 @@ def _fmt(r) -> str:
     return f"{int(r.k)}/{int(r.n)} [{100 * r.lo:.0f}, {100 * r.hi:.0f}]" + ("†" if r.companion else "")
 
 
-def _num(v, digits: int = 0) -> str:
+def _num(v, fmt: str = ".0f") -> str:
     if v is None or (isinstance(v, float) and not np.isfinite(v)):
         return "–"
-    return f"{float(v):.{digits}f}"
+    return format(float(v), fmt)
 
 
 def layout_table_markdown(df: pd.DataFrame, alpha: float = 0.05) -> str:
@@ -116,7 +116,7 @@ def layout_table_markdown(df: pd.DataFrame, alpha: float = 0.05) -> str:
         g = c[c.row == label].set_index("cell")
         first = g.iloc[0]
         pool = (f"{_num(first.n_original_demos)} + {_num(first.n_counterpart_demos)}", _num(first.n_examples),
-                _num(first.epochs, 2))
+                _num(first.epochs, ".3g"))
         out.append(f"| {label} | " + " | ".join(_fmt(g.loc[x]) for x in CALVIN_CELLS) + " | "
                    + " | ".join(pool) + " |")
     return "\n".join(out) + "\n"
@@ -196,3 +196,28 @@ def layout_figure(out_png: str, episodes_by_cell: Mapping[str, list] | None = No
     fig.tight_layout()
     save_figure(fig, out_png)
     plt.close(fig)
+
+
+def write_layout_table(record_files, policy_files, out_csv: str, out_md: str, out_tex: str,
+                       alpha: float = 0.05) -> pd.DataFrame:
+    """Read every model's records (``.../eval/<model>/seed<k>.parquet``) and checkpoints
+    (``.../models/<model>/seed<k>/policy.pt``, the pool of the first seed of each model),
+    build :func:`layout_table` and write CSV, Markdown and LaTeX."""
+    import os
+    from pathlib import Path
+
+    from ..eval.rollout import read_records
+    from .pipeline import pool_summary
+    frames = [read_records(p) for p in record_files]
+    records = (pd.concat(frames, ignore_index=True) if frames
+               else pd.DataFrame(columns=["method", "cell", "success"]))
+    pools: dict[str, dict] = {}
+    for p in sorted(policy_files, key=lambda x: (Path(x).parent.parent.name, Path(x).parent.name)):
+        pools.setdefault(Path(p).parent.parent.name, pool_summary(p))
+    df = layout_table(records, pools, alpha)
+    for path in (out_csv, out_md, out_tex):
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    df.to_csv(out_csv, index=False)
+    Path(out_md).write_text(layout_table_markdown(df, alpha))
+    Path(out_tex).write_text(layout_table_latex(df))
+    return df

@@ -1,0 +1,21 @@
+"""Snakemake script for rule `layout_evaluate`: one layout-study model on its cells."""
+
+import os
+import sys
+
+snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+os.environ["OMP_NUM_THREADS"] = str(snakemake.threads)
+log = open(snakemake.log[0], "w", buffering=1)
+os.dup2(log.fileno(), 1)
+os.dup2(log.fileno(), 2)
+sys.stdout = sys.stderr = log
+
+from ectlab.layout_study.pipeline import evaluate_layout_model  # noqa: E402
+
+p = snakemake.params
+print(evaluate_layout_model(policy_path=snakemake.input.policy, episode_files=list(snakemake.input.episodes),
+                            embeddings=snakemake.input.embeddings, out_path=snakemake.output[0], model=p.model,
+                            seed=p.seed, n_envs=p.n_envs, n_exec=p.n_exec, settle_steps=p.settle_steps,
+                            horizon=p.horizon, terminate_on_success=p.terminate_on_success,
+                            torch_threads=p.torch_threads, eval_seed=p.eval_seed))
