@@ -19,7 +19,6 @@ from ectlab.layout_study.pipeline import layout_train_config, pool_summary
 from ectlab.layout_study.tables import layout_table, layout_table_latex, layout_table_markdown
 from ectlab.stats import wilson
 from ectlab.training import build_natural_pairs, build_training_data, train
-from ectlab.transforms import Transform
 
 SIGN = {"original": (1, 1), "mirror_x": (-1, 1), "mirror_y": (1, -1), "mirror_xy": (-1, -1)}
 

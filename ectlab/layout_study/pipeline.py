@@ -7,7 +7,6 @@ the rest of the recipe (learning rate, warm-up, EMA, action horizon, the shared
 """
 from __future__ import annotations
 
-import json
 import os
 import shutil
 from pathlib import Path
@@ -144,8 +143,3 @@ def oracle_summary(episode_files: Sequence[str], out_csv: str, min_rate: float):
         raise BrokenCellError("layout-study oracle success below {:.0%} in: {}".format(
             min_rate, ", ".join(f"{r.cell} {r.successes}/{r.n}" for r in bad.itertuples())))
     return out
-
-
-def read_json(path: str) -> dict:
-    with open(path) as fh:
-        return json.load(fh)
