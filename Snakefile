@@ -42,6 +42,7 @@ include: "workflow/rules/eval.smk"
 include: "workflow/rules/report.smk"
 include: "workflow/rules/export.smk"
 include: "workflow/rules/mech.smk"    # target `mech` (not part of `all`)
+include: "workflow/rules/layout.smk"
 
 
 rule all:

@@ -55,3 +55,10 @@ eval:
 
 mech:
   episodes_per_task: 50        # stored episodes per task and cell of the diagnosis suite, as in eval
+
+layout_study:            # the paper's UR5e sizes (App. H.1)
+  budget: 400            # 100 per object in one layout, or 25 per object in each of four layouts
+  seeds: [0]             # one model per row, as the paper
+  steps: 30000
+  batch_size: 64
+  episodes: {id: 10, sem: 5, attribute: 5, unseen_pos: 10, unseen_obj_pos: 10, swap: 10}
