@@ -6,7 +6,7 @@ import numbers
 
 import pandas as pd
 
-__all__ = ["to_markdown", "to_latex", "latex_escape"]
+__all__ = ["to_markdown", "to_latex", "latex_escape", "write_frame"]
 
 
 def _cell(value, floatfmt: str) -> str:
@@ -88,3 +88,19 @@ def to_latex(df: pd.DataFrame, floatfmt: str = ".3f", caption: str | None = None
     if label is not None:
         out.append(rf"\label{{{label}}}")
     return "\n".join(out + body + [r"\end{table}"]) + "\n"
+
+
+def write_frame(df: pd.DataFrame, csv: str, md: str, tex: str | None = None, label: str | None = None,
+                floatfmt: str = ".3f", echo: bool = True) -> pd.DataFrame:
+    """Write ``df`` as CSV (no index), Markdown and, with ``tex``, booktabs LaTeX (``label``:
+    its ``\\label``), floats as ``floatfmt`` in the Markdown / LaTeX; with ``echo`` print it
+    (to the job log).  Returns ``df``.  The writer of the stage 1-4 tables."""
+    df.to_csv(csv, index=False)
+    with open(md, "w", encoding="utf-8") as fh:
+        fh.write(to_markdown(df, floatfmt=floatfmt))
+    if tex:
+        with open(tex, "w", encoding="utf-8") as fh:
+            fh.write(to_latex(df, floatfmt=floatfmt, label=label))
+    if echo:
+        print(df.to_string(index=False))
+    return df

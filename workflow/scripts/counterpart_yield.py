@@ -1,15 +1,10 @@
 """Snakemake script for rule `counterpart_yield`: yield by suite x transform (CSV + Markdown)."""
 
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.counterparts import load_summaries, yield_table  # noqa: E402
-from ectlab.tables import to_markdown  # noqa: E402
+from ectlab.tables import write_frame  # noqa: E402
 
-df = yield_table(load_summaries(list(snakemake.input)))
-df.to_csv(snakemake.output.csv, index=False)
-with open(snakemake.output.md, "w", encoding="utf-8") as fh:
-    fh.write(to_markdown(df, floatfmt=".3f"))
-print(df.to_string(index=False))
+write_frame(yield_table(load_summaries(list(snakemake.input))), **snakemake.output)

@@ -1,9 +1,8 @@
 """Snakemake script for rule `data_subsets`: nested per-task subsets of the original demos."""
 
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.training.subsets import write_subsets  # noqa: E402
 

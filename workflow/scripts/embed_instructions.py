@@ -1,11 +1,8 @@
 """Snakemake script for rule `embed_instructions`."""
 
-import os
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-os.environ["OMP_NUM_THREADS"] = str(snakemake.threads)
-sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.instructions import all_instructions  # noqa: E402
 from ectlab.language import save_embeddings  # noqa: E402

@@ -1,14 +1,8 @@
 """Snakemake script for rule `evaluate_external`: a configured policy on one suite's episodes."""
 
-import os
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-os.environ["OMP_NUM_THREADS"] = str(snakemake.threads)
-log = open(snakemake.log[0], "w", buffering=1)
-os.dup2(log.fileno(), 1)
-os.dup2(log.fileno(), 2)
-sys.stdout = sys.stderr = log
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.eval.external import evaluate_external  # noqa: E402
 

@@ -1,10 +1,10 @@
 """Snakemake script for rule `export_lerobot`: forwards params to ectlab.export.lerobot."""
 
-import sys
 from pathlib import Path
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+from ectlab.job import job
+
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.export.lerobot import export_lerobot  # noqa: E402
 

@@ -3,20 +3,9 @@
 Torch-free: nothing here (nor in ectlab.demos) needs to import torch.
 """
 
-import os
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-
-# Cap native thread pools at the job's thread count before numpy/mujoco load.
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[var] = str(snakemake.threads)
-
-# Send everything -- including output of C libraries -- to the job log.
-log = open(snakemake.log[0], "w", buffering=1)
-os.dup2(log.fileno(), 1)
-os.dup2(log.fileno(), 2)
-sys.stdout = sys.stderr = log
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.demos import generate_demos  # noqa: E402
 

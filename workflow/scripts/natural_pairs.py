@@ -1,9 +1,8 @@
 """Snakemake script for rule `natural_pairs`: the natural pair index of one scale's pool."""
 
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.training.natural_pairs import write_natural_pairs  # noqa: E402
 

@@ -1,9 +1,8 @@
 """Snakemake script for the `paper_table_*` rules: one paper table from the records / labels."""
 
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.paper_tables import make_table  # noqa: E402
 

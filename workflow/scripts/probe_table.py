@@ -1,17 +1,11 @@
 """Snakemake script for rule `probe_table`."""
 
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.eval.probes import probe_label_table  # noqa: E402
-from ectlab.tables import to_latex, to_markdown  # noqa: E402
+from ectlab.tables import write_frame  # noqa: E402
 
-df = probe_label_table(list(snakemake.input), dict(snakemake.params.trained_tasks))
-df.to_csv(snakemake.output.csv, index=False)
-with open(snakemake.output.md, "w", encoding="utf-8") as fh:
-    fh.write(to_markdown(df, floatfmt=".3f"))
-with open(snakemake.output.tex, "w", encoding="utf-8") as fh:
-    fh.write(to_latex(df, floatfmt=".3f", label="tab:probe_labels"))
-print(df.to_string(index=False))
+write_frame(probe_label_table(list(snakemake.input), dict(snakemake.params.trained_tasks)), **snakemake.output,
+            label="tab:probe_labels")

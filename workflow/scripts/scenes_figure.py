@@ -1,13 +1,8 @@
 """Snakemake script for rule `scenes_figure`: one rendered scene per task."""
 
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
-
-import matplotlib  # noqa: E402
-
-matplotlib.use("Agg")
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.figures import scenes_figure  # noqa: E402
 

@@ -1,14 +1,10 @@
 """Snakemake script for rule `provenance`."""
 
-import json
-import os
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-log = open(snakemake.log[0], "w", buffering=1)
-os.dup2(log.fileno(), 1)
-os.dup2(log.fileno(), 2)
-sys.stdout = sys.stderr = log
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+
+import json  # noqa: E402
 
 from ectlab.provenance import provenance, repo_constraints  # noqa: E402
 
