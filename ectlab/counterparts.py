@@ -31,7 +31,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .demos import EpisodeRecorder, demo_names, load_scene, open_demo_file, write_demo
+from .demos import EpisodeRecorder, write_demo
+from .io import demo_names, load_scene, open_demo_file
 from .expert import replay_path
 from .progress import Progress
 from .sim.env import POS_SCALE, ManipulationEnv

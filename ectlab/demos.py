@@ -31,6 +31,7 @@ import numpy as np
 
 from . import __version__
 from .expert import WAYPOINT_FIELDS, run_expert
+from .io import DemoFileError, as_str, demo_names, load_scene, open_demo_file  # noqa: F401 (re-exported)
 from .progress import Progress
 from .sim import env as env_mod
 from .sim.env import ManipulationEnv
@@ -44,8 +45,6 @@ IMAGE_KEYS = ("agentview_rgb", "eye_in_hand_rgb")
 MAX_STEPS = 900
 
 
-class DemoFileError(RuntimeError):
-    """A demo file is missing, truncated or not in the expected layout (names the path)."""
 
 
 def env_args(suite: str, task: str, image_size: int, control_hz: float, physics_dt: float) -> dict:
@@ -169,27 +168,7 @@ def generate_demos(out_path: str, suite: str, task: str, n_demos: int, max_attem
 
 
 # ----------------------------------------------------------------------------- reading
-def open_demo_file(path: str | os.PathLike) -> h5py.File:
-    """Open a demo file read-only; a missing or corrupt file raises DemoFileError naming it."""
-    p = Path(path)
-    if not p.exists():
-        raise DemoFileError(f"demo file not found: {p}")
-    try:
-        f = h5py.File(p, "r")
-    except OSError as e:
-        raise DemoFileError(f"demo file is corrupt or not HDF5: {p} ({e})") from e
-    if "data" not in f or "suite" not in f.attrs:
-        f.close()
-        raise DemoFileError(f"demo file lacks the 'data' group or file attributes: {p}")
-    return f
-
-
-def demo_names(f: h5py.File) -> list[str]:
-    return sorted(f["data"].keys(), key=lambda k: int(k.split("_")[-1]))
-
-
-def load_scene(grp: h5py.Group) -> Scene:
-    return Scene.from_json(grp.attrs["scene"])
+# open_demo_file, demo_names, load_scene, DemoFileError: ectlab.io (re-exported above)
 
 
 def demo_stats_table(paths):
@@ -201,7 +180,7 @@ def demo_stats_table(paths):
             names = demo_names(f)
             lengths = [int(f["data"][n].attrs["num_samples"]) for n in names]
             att, suc = int(f.attrs["attempts"]), int(f.attrs["successes"])
-            rows.append({"suite": str(f.attrs["suite"]), "task": str(f.attrs["task"]),
+            rows.append({"suite": as_str(f.attrs["suite"]), "task": as_str(f.attrs["task"]),
                          "attempts": att, "successes": suc,
                          "success_rate": round(suc / att, 4) if att else float("nan"),
                          "mean_length": round(float(np.mean(lengths)), 1) if lengths else float("nan")})

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .demos import demo_names, load_scene, open_demo_file
+from .io import demo_names, load_scene, open_demo_file
 from .sim.env import ManipulationEnv
 from .sim.scene import AGENT_CAMERA, WRIST_CAMERA
 

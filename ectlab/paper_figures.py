@@ -265,7 +265,8 @@ def _draw_envelope(ax, mean: np.ndarray, r: np.ndarray, color, label: str, lim) 
 
 def _demo_paths(demo_files: Sequence[str], subsets: Mapping | None, scale: int) -> dict[str, dict]:
     """{task: {"suite", "goals", "paths": [(T, 3) EEF positions]}} of the training pool."""
-    from .demos import open_demo_file
+    from .io import as_str as s
+    from .io import demo_names, open_demo_file
     pool = None
     if subsets is not None:
         pool = {os.path.normpath(k): set(v) for k, v in subsets.get(str(int(scale)), {}).items()}
@@ -273,12 +274,10 @@ def _demo_paths(demo_files: Sequence[str], subsets: Mapping | None, scale: int) 
     for p in sorted({os.path.normpath(os.fspath(p)) for p in demo_files}):
         keep = None if pool is None else pool.get(p)
         with open_demo_file(p) as f:
-            def s(v):
-                return v.decode() if isinstance(v, bytes) else str(v)
             task = s(f.attrs["task"])
             goals = json.loads(s(f.attrs["goals"])) if "goals" in f.attrs else None
             paths = []
-            for name in sorted(f["data"].keys(), key=lambda k: int(k.rsplit("_", 1)[-1])):
+            for name in demo_names(f):
                 if keep is not None and name not in keep:
                     continue
                 paths.append(f["data"][name]["obs/ee_pos"][()].astype(float))

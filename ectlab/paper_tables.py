@@ -739,16 +739,6 @@ def swap_coverage_display(tidy: pd.DataFrame) -> pd.DataFrame:
     })
 
 
-def _attr(v) -> str:
-    return v.decode() if isinstance(v, bytes) else str(v)
-
-
-def _scene_layout(scene_json: str) -> dict:
-    d = json.loads(scene_json)
-    return {x["name"]: [float(x["pos"][0]), float(x["pos"][1]), float(x.get("yaw", 0.0))]
-            for x in (*d["fixtures"], *d["objects"])}
-
-
 def _norm(p) -> str:
     return os.path.normpath(os.fspath(p))
 
@@ -764,8 +754,9 @@ def read_layouts(*, episode_files: Sequence = (), demo_files: Sequence = (), cou
     * transformed: the ``layout`` of every counterpart whose source demo is in that pool
       (and, with ``pair_index``, that the pair index lists).
     """
-    from .demos import open_demo_file
-    from .eval.cells import open_episode_file
+    from .io import as_str as _attr
+    from .io import demo_layout, episode_names, iter_demos, open_counterpart_file, open_demo_file, open_episode_file
+    from .io import scene_layout as _scene_layout
     if isinstance(subsets, (str, os.PathLike)):
         with open(subsets) as fh:
             subsets = json.load(fh)
@@ -781,7 +772,7 @@ def read_layouts(*, episode_files: Sequence = (), demo_files: Sequence = (), cou
     eps, orig, trans = [], [], []
     for p in sorted({_norm(p) for p in episode_files}):
         with open_episode_file(p) as f:
-            for name in sorted(f["episodes"].keys()):
+            for name in episode_names(f):
                 g = f["episodes"][name]
                 eps.append({"suite": _attr(g.attrs["suite"]), "task": _attr(g.attrs["task"]),
                             "cell": _attr(g.attrs["cell"]), "episode": int(g.attrs["episode"]),
@@ -790,24 +781,21 @@ def read_layouts(*, episode_files: Sequence = (), demo_files: Sequence = (), cou
         keep = None if pool is None else pool.get(p, pool.get(os.path.basename(p)))
         with open_demo_file(p) as f:
             suite, task = _attr(f.attrs["suite"]), _attr(f.attrs["task"])
-            for name in sorted(f["data"].keys(), key=lambda k: int(k.rsplit("_", 1)[-1])):
+            for name, g in iter_demos(f):
                 if keep is not None and name not in keep:
                     continue
-                orig.append({"suite": suite, "task": task, "demo": name,
-                             "layout": json.loads(_attr(f["data"][name].attrs["layout"]))})
+                orig.append({"suite": suite, "task": task, "demo": name, "layout": demo_layout(g)})
     for p in sorted({_norm(p) for p in counterpart_files}):
-        with open_demo_file(p) as f:
+        with open_counterpart_file(p) as f:
             suite, task = _attr(f.attrs["suite"]), _attr(f.attrs["task"])
-            src_file = _attr(f.attrs.get("source_file", ""))
+            src_file = _attr(f.attrs["source_file"])
             keep = None if pool is None else pool.get(src_file)
-            for name in sorted(f["data"].keys(), key=lambda k: int(k.rsplit("_", 1)[-1])):
-                g = f["data"][name]
+            for name, g in iter_demos(f):
                 if keep is not None and _attr(g.attrs["source_demo"]) not in keep:
                     continue
                 if listed is not None and (os.path.basename(p), name) not in listed:
                     continue
-                trans.append({"suite": suite, "task": task, "demo": name,
-                              "layout": json.loads(_attr(g.attrs["layout"]))})
+                trans.append({"suite": suite, "task": task, "demo": name, "layout": demo_layout(g)})
     cols = ["suite", "task", "layout"]
     return {"episodes": pd.DataFrame(eps, columns=["suite", "task", "cell", "episode", "layout"]),
             "originals": pd.DataFrame(orig, columns=cols[:2] + ["demo", "layout"]),

@@ -52,6 +52,7 @@ import h5py
 import numpy as np
 
 from .. import __version__
+from ..io import EpisodeFileError, as_str, episode_names, open_episode_file  # noqa: F401 (re-exported)
 from ..seeding import derive_seed
 from ..sim import assets
 from ..sim.env import ManipulationEnv
@@ -100,10 +101,6 @@ MAX_RETRIES = 8
 
 class CellError(RuntimeError):
     """A cell cannot be applied to this base scene (the caller redraws the scene)."""
-
-
-class EpisodeFileError(RuntimeError):
-    """An episode file is missing or not in the expected layout (the message names the path)."""
 
 
 # ----------------------------------------------------------------------------- episode
@@ -799,31 +796,14 @@ def _goal_tuple(x) -> tuple:
     return tuple(tuple(g) for g in x)
 
 
-def open_episode_file(path: str | os.PathLike) -> h5py.File:
-    """Open a :func:`save_episodes` file read-only; a missing, corrupt or foreign file raises
-    EpisodeFileError naming it."""
-    path = Path(path)
-    if not path.exists():
-        raise EpisodeFileError(f"episode file not found: {path}")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as e:
-        raise EpisodeFileError(f"episode file is corrupt or not HDF5: {path} ({e})") from e
-    if f.attrs.get("kind") != "ectlab_eval_episodes" or "episodes" not in f:
-        f.close()
-        raise EpisodeFileError(f"not an ectlab episode file: {path}")
-    return f
-
-
 def load_episodes(path: str | os.PathLike) -> list[Episode]:
     """Read :func:`save_episodes`' file; a missing or malformed file raises EpisodeFileError."""
     with open_episode_file(path) as f:
         out = []
-        for name in sorted(f["episodes"].keys()):
+        for name in episode_names(f):
             g = f["episodes"][name]
             a = {k: g.attrs[k] for k in _SCALARS}
-            def s(v):
-                return v.decode() if isinstance(v, bytes) else str(v)
+            s = as_str
             out.append(Episode(
                 suite=s(a["suite"]), task=s(a["task"]), cell=s(a["cell"]), episode=int(a["episode"]),
                 counterfactual=bool(a["counterfactual"]), instruction=s(a["instruction"]),

@@ -159,12 +159,11 @@ def record_trajectory(record, drop_settle: bool = True) -> Trajectory:
 def demo_trajectories(path: str | os.PathLike, every: int = 5, max_demos: int | None = None):
     """[(task, Trajectory)] of a demo file, sampled every ``every`` steps (objects from the
     stored simulator states)."""
-    from ..demos import demo_names, load_scene, open_demo_file
+    from ..io import as_str, demo_names, load_scene, open_demo_file
     from ..sim.env import ManipulationEnv
     out = []
     with open_demo_file(path) as f:
-        task = f.attrs["task"]
-        task = task.decode() if isinstance(task, bytes) else str(task)
+        task = as_str(f.attrs["task"])
         names = demo_names(f)[:max_demos] if max_demos else demo_names(f)
         adr = None
         for name in names:

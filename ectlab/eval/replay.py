@@ -20,6 +20,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from ..io import scene_layout
+
 MODEL_INFO = {"arch": "replay", "method": "replay", "scale": 100, "seed": 0}
 
 
@@ -29,13 +31,6 @@ def layout_distance(a: Mapping[str, Sequence[float]], b: Mapping[str, Sequence[f
     from ..paper_tables import layout_distance as mean_planar_distance
     d = mean_planar_distance(a, b)
     return math.inf if math.isnan(d) else d
-
-
-def scene_layout(scene_json: str) -> dict[str, list[float]]:
-    """``{name: [x, y, yaw]}`` of a stored scene (fixtures and objects)."""
-    d = json.loads(scene_json)
-    return {x["name"]: [float(x["pos"][0]), float(x["pos"][1]), float(x.get("yaw", 0.0))]
-            for x in (*d["fixtures"], *d["objects"])}
 
 
 @dataclass
@@ -48,7 +43,7 @@ class _Demo:
 
 def load_demo_bank(demo_files: Sequence[str], names: Mapping[str, Sequence[str]] | None = None) -> list[_Demo]:
     """The training demonstrations (``names[file]`` of each file, all when None)."""
-    from ..demos import demo_names, open_demo_file
+    from ..io import as_str, demo_names, json_attr, open_demo_file
     out = []
     for p in demo_files:
         with open_demo_file(p) as f:
@@ -58,8 +53,7 @@ def load_demo_bank(demo_files: Sequence[str], names: Mapping[str, Sequence[str]]
                 lay = g.attrs["layout"]
                 instr = g.attrs.get("instruction", f.attrs.get("instruction"))
                 out.append(_Demo(str(g.attrs.get("task", f.attrs.get("task"))),
-                                 instr.decode() if isinstance(instr, bytes) else str(instr),
-                                 json.loads(lay.decode() if isinstance(lay, bytes) else lay),
+                                 as_str(instr), json_attr(lay),
                                  np.asarray(g["actions"][()], dtype=np.float64)))
     if not out:
         raise ValueError("replay: no training demonstrations")

@@ -124,7 +124,7 @@ def suite_horizons(demo_files: dict[str, Sequence[str | os.PathLike]], margin_fr
     ``demo_files``: {suite: [demo HDF5 paths]}; a missing or corrupt file raises
     :class:`ectlab.demos.DemoFileError` naming it.
     """
-    from ..demos import demo_names, open_demo_file
+    from ..io import demo_names, open_demo_file
     out = {}
     for suite, paths in demo_files.items():
         longest = 0

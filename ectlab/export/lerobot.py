@@ -84,7 +84,9 @@ from typing import Sequence
 import h5py
 import numpy as np
 
-from ..demos import IMAGE_KEYS, OBS_KEYS, DemoFileError, demo_names, open_demo_file
+from ..demos import IMAGE_KEYS, OBS_KEYS
+from ..io import DemoFileError, demo_names, open_demo_file
+from ..io import as_str as _str
 from ..sim.robot import JOINT_NAMES
 
 CODEBASE_VERSION = "v3.0"
@@ -278,10 +280,6 @@ class _Episode:
     source: "_Episode | None" = None
     transform: str | None = None
     counterparts: list = field(default_factory=list)
-
-
-def _str(v) -> str:
-    return v.decode() if isinstance(v, bytes) else str(v)
 
 
 def file_key(path: str | os.PathLike) -> str:

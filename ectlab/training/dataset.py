@@ -33,6 +33,9 @@ import h5py
 import numpy as np
 import torch
 
+from ..io import as_str as _attr_str
+from ..io import demo_names as _sorted_demo_names
+from ..io import demo_sort_key, open_demo_file  # noqa: F401 (demo_sort_key re-exported)
 from ..policy.config import CAMERA_KEYS, PROPRIO_KEYS
 from ..policy.normalization import NormStats
 from .augment import camera_dropout, color_jitter, random_shift
@@ -40,7 +43,6 @@ from .augment import camera_dropout, color_jitter, random_shift
 
 def _open_demo(path):
     """A demo or counterpart file, read-only; a missing or corrupt one raises DemoFileError naming it."""
-    from ..demos import open_demo_file
     return open_demo_file(path)
 
 
@@ -60,15 +62,6 @@ class DemoInfo:
 def path_key(path: str | os.PathLike) -> str:
     """Canonical form of a file path used to match pair-index rows with loaded files."""
     return os.path.realpath(os.fspath(path))
-
-
-def demo_sort_key(name: str) -> tuple[int, str]:
-    tail = name.rsplit("_", 1)[-1]
-    return (int(tail), name) if tail.isdigit() else (1 << 62, name)
-
-
-def _attr_str(v) -> str:
-    return v.decode() if isinstance(v, bytes) else str(v)
 
 
 class DemoDataset:
@@ -114,7 +107,7 @@ class DemoDataset:
                     raise ValueError(f"{shown[k]}: no 'data' group (not a demo file)")
                 fa = {a: _attr_str(f.attrs[a]) for a in ("suite", "task", "instruction", "env_args") if a in f.attrs}
                 self.file_attrs[k] = fa
-                avail = sorted(f["data"].keys(), key=demo_sort_key)
+                avail = _sorted_demo_names(f)
                 want = avail if sel[k] is None else sorted(sel[k], key=demo_sort_key)
                 missing = [n for n in want if n not in f["data"]]
                 if missing:

@@ -62,8 +62,10 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
+from ..io import as_str as _s
+from ..io import demo_names, demo_sort_key, open_demo_file
 from ..seeding import derive_seed
-from .dataset import demo_sort_key, path_key
+from .dataset import path_key
 from .samplers import PAIR_COLUMNS, aligned_timestep
 
 NATURAL_TRANSFORM = "natural"
@@ -89,10 +91,6 @@ class DemoLayout:
     goal_entities: tuple[str, ...]              # entities the goals name (all of ``positions`` without goals)
 
 
-def _s(v) -> str:
-    return v.decode() if isinstance(v, bytes) else str(v)
-
-
 def goal_entities(goals: Sequence[Sequence]) -> tuple[str, ...]:
     """Objects / fixtures named by goal predicates (``on``/``in``: both, ``open``: the
     cabinet, ``at``: the object; the region of ``at`` is not an entity), sorted."""
@@ -115,14 +113,13 @@ def read_demo_layouts(files: Sequence[str | os.PathLike],
     """The :class:`DemoLayout` of every selected demo, files in the given order, demos in
     natural order.  ``demos`` (aligned with ``files``; entry None = all) selects names.
     A missing / corrupt file or a demo without a readable ``layout`` raises, naming both."""
-    from ..demos import open_demo_file
     files = [os.fspath(f) for f in files]
     if demos is not None and len(demos) != len(files):
         raise ValueError(f"demos has {len(demos)} entries for {len(files)} files")
     out: list[DemoLayout] = []
     for i, path in enumerate(files):
         with open_demo_file(path) as f:
-            avail = sorted(f["data"].keys(), key=demo_sort_key)
+            avail = demo_names(f)
             want = avail if demos is None or demos[i] is None else sorted(demos[i], key=demo_sort_key)
             missing = [n for n in want if n not in f["data"]]
             if missing:

@@ -7,6 +7,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from ..io import demo_sort_key
 from ..seeding import derive_seed
 
 
@@ -40,9 +41,7 @@ def nested_subsets(demo_names_by_task: Mapping[str, Sequence[str]], fractions: S
     return out
 
 
-def _natural(name: str):
-    tail = name.rsplit("_", 1)[-1]
-    return (0, int(tail), name) if tail.isdigit() else (1, 0, name)
+_natural = demo_sort_key      # natural order of demo names (ectlab.io)
 
 
 HELDOUT_KEY = "heldout"
@@ -74,7 +73,7 @@ def write_subsets(demo_paths: Sequence[str], out_json: str, scales: Sequence[int
     """
     import json
 
-    from ..demos import demo_names, open_demo_file
+    from ..io import demo_names, open_demo_file
     names_by_file: dict[str, list[str]] = {}
     heldout: dict[str, list[str]] = {}
     for p in demo_paths:

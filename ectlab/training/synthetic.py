@@ -16,6 +16,8 @@ import h5py
 import numpy as np
 import pandas as pd
 
+from ..io import demo_names, open_demo_file
+
 
 def _demo(rng: np.random.Generator, T: int, size: int):
     target = rng.uniform(-1, 1, 2)
@@ -86,11 +88,11 @@ def write_mirrored_counterparts(src: str | os.PathLike, dst: str | os.PathLike,
     """Mirror every demo of ``src`` into ``dst`` (optionally ``length_delta`` steps longer,
     by repeating the last step) and return the pair index (one row per demo)."""
     rows = []
-    with h5py.File(src, "r") as fs, h5py.File(dst, "w") as fd:
+    with open_demo_file(src) as fs, h5py.File(dst, "w") as fd:
         for k, v in fs.attrs.items():
             fd.attrs[k] = v
         data = fd.create_group("data")
-        for name in sorted(fs["data"], key=lambda n: int(n.split("_")[-1])):
+        for name in demo_names(fs):
             g = fs["data"][name]
             T = int(g.attrs["num_samples"])
             ext = np.r_[np.arange(T), np.full(max(length_delta, 0), T - 1)].astype(int)

@@ -127,10 +127,9 @@ class TrainingData:
 
 
 def _demo_names(path: str) -> list[str]:
-    from ..demos import open_demo_file
-    from .dataset import demo_sort_key
+    from ..io import demo_names, open_demo_file
     with open_demo_file(path) as f:
-        return sorted(f["data"].keys(), key=demo_sort_key)
+        return demo_names(f)
 
 
 def _resolve_file(p: str, base: Path) -> str:

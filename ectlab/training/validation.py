@@ -37,10 +37,10 @@ import os
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
-from ..demos import open_demo_file
 import numpy as np
 import torch
 
+from ..io import as_str, json_attr, open_demo_file
 from ..policy.config import CAMERA_KEYS
 from ..seeding import derive_seed
 from .dataset import DemoDataset, path_key
@@ -143,7 +143,7 @@ def first_frames(files: Sequence[str], names: Sequence[Sequence[str]]) -> FirstF
                 g = h["data"][n]
                 imgs.append(np.asarray(g["obs"][CAMERA_KEYS[0]][0]))
                 t = g.attrs.get("task", h.attrs.get("task", ""))
-                tasks.append(t.decode() if isinstance(t, bytes) else str(t))
+                tasks.append(as_str(t))
                 lays.append(_parse_layout(g.attrs.get("layout")))
     return FirstFrames(torch.from_numpy(np.stack(imgs)), tasks, lays)
 
@@ -151,7 +151,7 @@ def first_frames(files: Sequence[str], names: Sequence[Sequence[str]]) -> FirstF
 def _parse_layout(lay) -> np.ndarray | None:
     if lay is None:
         return None
-    lay = json.loads(lay.decode() if isinstance(lay, bytes) else lay)
+    lay = json_attr(lay)
     return np.array([lay[k][:2] for k in sorted(lay)], dtype=np.float64).reshape(-1)
 
 

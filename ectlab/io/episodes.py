@@ -1,0 +1,46 @@
+"""Reading evaluation-episode files (written by :func:`ectlab.eval.cells.save_episodes`:
+file attrs ``kind="ectlab_eval_episodes"``, ``episodes/ep_<k:06d>`` groups with scalar and
+JSON attributes, the scene JSON and ``init_state``)."""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import h5py
+
+__all__ = ["EpisodeFileError", "open_episode_file", "episode_names", "scene_layout"]
+
+KIND = "ectlab_eval_episodes"
+
+
+class EpisodeFileError(RuntimeError):
+    """An episode file is missing or not in the expected layout (the message names the path)."""
+
+
+def open_episode_file(path: str | os.PathLike) -> h5py.File:
+    """Open an episode file read-only; a missing, corrupt or foreign file raises
+    :class:`EpisodeFileError` naming it."""
+    path = Path(path)
+    if not path.exists():
+        raise EpisodeFileError(f"episode file not found: {path}")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:
+        raise EpisodeFileError(f"episode file is corrupt or not HDF5: {path} ({e})") from e
+    if f.attrs.get("kind") != KIND or "episodes" not in f:
+        f.close()
+        raise EpisodeFileError(f"not an ectlab episode file: {path}")
+    return f
+
+
+def episode_names(f: h5py.File) -> list[str]:
+    """The episode group names of an open episode file, in stored order (zero-padded)."""
+    return sorted(f["episodes"].keys())
+
+
+def scene_layout(scene_json: str | bytes) -> dict[str, list[float]]:
+    """Entity -> ``[x, y, yaw]`` of every fixture and object of a stored scene's JSON."""
+    d = json.loads(scene_json)
+    return {x["name"]: [float(x["pos"][0]), float(x["pos"][1]), float(x.get("yaw", 0.0))]
+            for x in (*d["fixtures"], *d["objects"])}
