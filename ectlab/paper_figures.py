@@ -30,6 +30,7 @@ from .figures import save_figure
 from .paper_tables import (ARCH_ORDER, CELL_LABEL, COARSE_LABEL_TEXT, METHOD_LABEL, REFERENCE, SUITE_LABEL,
                            SUITE_ORDER, TABLE_COLUMNS, _models, _present, counterfactual_main, five_cell,
                            label_shares, prepare_records, read_labels, read_records)
+from .report.registry import paper_figures
 
 __all__ = ["cell_success_figure", "ect_gains_figure", "trajectory_envelope_figure", "label_composition_figure",
            "envelope", "medoid", "make_figure", "FIGURES"]
@@ -434,7 +435,7 @@ def label_composition_figure(labels: pd.DataFrame, outputs: Sequence[str], alpha
 
 
 # ----------------------------------------------------------------------------- workflow entry
-FIGURES = ("cell_success", "ect_gains", "trajectory_envelope", "label_composition")
+FIGURES = tuple(a.name for a in paper_figures())     # ectlab.report.registry
 
 
 def make_figure(name: str, *, outputs: Sequence[str], records: Sequence = (), labels: Sequence = (),

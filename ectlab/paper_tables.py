@@ -38,7 +38,7 @@ import numpy as np
 import pandas as pd
 
 from .eval.cells import CELL_INFO, CELLS, COUNTERFACTUAL_CELLS
-from .eval.labels import COARSE_LABELS
+from .eval.labels import COARSE_LABELS, label_share_rows
 from .seeding import derive_seed
 from .stats import fmt_ci, fmt_pct, hierarchical_bootstrap_diff, newcombe, seed_mean_sd, wilson
 from .tables import to_latex, to_markdown
@@ -563,17 +563,10 @@ def label_shares(labels: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
     if labels is None or not len(labels):
         return _empty(cols)
     df = prepare_records(labels, ("arch", "method", "scale", "seed", "suite", "cell", "coarse_label"))
-    rows = []
     keys = ["suite", "arch", "method", "scale", "cell"]
-    for k, g in df.groupby(keys, sort=False):
-        n = len(g)
-        counts = {lab: int((g["coarse_label"] == lab).sum()) for lab in COARSE_LABELS}
-        counts["retrieval_like"] = counts["source_retrieval"] + counts["other_task_retrieval"]
-        for lab in LABEL_ORDER:
-            p, lo, hi = wilson(counts[lab], n, alpha)
-            rows.append(dict(zip(keys, k), label=lab, aggregate=lab == "retrieval_like", k=counts[lab], n=n,
-                             share=p, lo=lo, hi=hi))
-    out = pd.DataFrame(rows, columns=cols)
+    rows = label_share_rows(df, keys, combined={"retrieval_like": ("source_retrieval", "other_task_retrieval")},
+                            alpha=alpha)
+    out = pd.DataFrame([{**r, "aggregate": r["label"] == "retrieval_like"} for r in rows], columns=cols)
     return _round(sort_rows(out, keys + ["label"]))
 
 
@@ -815,40 +808,14 @@ def write_table(tidy: pd.DataFrame, display: pd.DataFrame, csv: str, md: str, te
         fh.write(to_latex(display, floatfmt=".1f", caption=caption, label=label))
 
 
-#: name -> (builder, display, needs, caption)
-TABLES = {
-    "five_cell": (five_cell, five_cell_display, ("records",),
-                  "Success (%) per suite, model and cell: mean over training seeds, +- seed SD, "
-                  "[{level} Wilson interval of the rollouts pooled over seeds]."),
-    "counterfactual_main": (counterfactual_main, counterfactual_main_display, ("records",),
-                            "Counterfactual success (%) and gain over Standard of the same architecture "
-                            "(percentage points) with the {level} Newcombe interval of the pooled difference."),
-    "decomposition": (decomposition, decomposition_display, ("records",),
-                      "ECT data and ECT loss contributions (%): Delta-data = ECT data - Standard, Delta-loss = "
-                      "ECT data + ECT loss - ECT data, {level} hierarchical bootstrap intervals (seeds, then "
-                      "rollouts)."),
-    "per_seed": (per_seed, per_seed_display, ("records",),
-                 "Seed-level success rates (%) with their mean and sample standard deviation across seeds."),
-    "key_deltas": (key_deltas, key_deltas_display, ("records",),
-                   "Key ID and Swap deltas of ECT vs Standard (percentage points) with {level} Newcombe and "
-                   "hierarchical bootstrap intervals."),
-    "sweep": (sweep, sweep_display, ("records",),
-              "Standard models trained on 25/50/100% of the original demonstrations: success (%) per cell, "
-              "{level} Wilson intervals."),
-    "cross_arch": (cross_arch, cross_arch_display, ("records",),
-                   "Prefix vs cross architecture per method and cell: success (%) and difference with the {level} "
-                   "Newcombe interval."),
-    "label_shares": (label_shares, label_shares_display, ("labels",),
-                     "Automatic coarse behaviour labels: k/N (share % [{level} Wilson interval]) per suite, model "
-                     "and cell."),
-    "source_completion": (source_completion, source_completion_display, ("records", "labels"),
-                          "Source completion and NN source (%) of counterfactual rollouts per rule, {level} Wilson "
-                          "intervals."),
-}
-_PARAMS = {"five_cell": ("alpha",), "counterfactual_main": ("main_scale", "alpha"),
-           "decomposition": ("B", "seed", "alpha", "main_scale"), "per_seed": ("main_scale",),
-           "key_deltas": ("B", "seed", "alpha", "main_scale"), "sweep": ("alpha",),
-           "cross_arch": ("main_scale", "alpha"), "label_shares": ("alpha",), "source_completion": ("alpha",)}
+def _tables() -> dict:
+    from .report.registry import paper_tables, resolve
+    return {a.name: (resolve(a.builder), resolve(a.display), tuple(x for x in a.inputs if x != "replay"),
+                     a.latex_caption) for a in paper_tables()}
+
+
+#: name -> (builder, display, needs, caption): a view of :mod:`ectlab.report.registry`
+TABLES = _tables()
 
 
 def make_table(name: str, *, outputs: Mapping[str, str], records: Sequence = (), labels: Sequence = (),
@@ -864,7 +831,8 @@ def make_table(name: str, *, outputs: Mapping[str, str], records: Sequence = (),
         args.append(read_records(records, TABLE_COLUMNS))
     if "labels" in needs:
         args.append(read_labels(labels) if labels else None)
-    kw = {k: params[k] for k in _PARAMS[name] if k in params and params[k] is not None}
+    from .report.registry import artifact
+    kw = {k: params[k] for k in artifact(name).params if k in params and params[k] is not None}
     tidy = builder(*args, **kw)
     level = f"{100 * (1 - float(params.get('alpha') or 0.05)):g}%"
     write_table(tidy, display(tidy), outputs["csv"], outputs["md"], outputs["tex"],

@@ -43,7 +43,7 @@ def test_parser_on_paraphrases_and_relations():
 def test_oracle_solves_every_cell_on_every_suite():
     tasks = {"spatial": ["spatial_05"], "object": ["object_03"], "goal": ["goal_00"], "long": ["long_01"]}
     summary, details = oracle_check(n=1, seed=0, tasks=tasks, return_details=True)
-    assert list(summary.columns) == ["suite", "cell", "n", "successes", "rate"]
+    assert list(summary.columns) == ["suite", "cell", "n", "successes", "parsed", "rate"]
     assert len(summary) == 4 * len(C.CELLS)
     assert details["parse_matches"].all()
     bad = details[~details["success"]]

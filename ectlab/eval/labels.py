@@ -427,6 +427,28 @@ SLOT_TOL = 0.06      # m: an object (fixture) occupies a slot if it is the neare
 PUSH_MIN = 0.03      # m of planar displacement of an ungrasped object that counts as pushing it
 
 
+def label_share_rows(df, keys, column: str = "coarse_label", labels=COARSE_LABELS, name: str = "label",
+                     combined=None, alpha: float = 0.05) -> list[dict]:
+    """The one computation of label shares: per group of ``keys`` (first-appearance order)
+    and label of ``labels`` (then each of ``combined``: {label: (labels it sums)}), the count
+    ``k`` of rows whose ``column`` is that label, the group size ``n`` and the share with its
+    two-sided ``1 - alpha`` Wilson interval (``share``, ``lo``, ``hi``, unrounded).  Rows are
+    dicts ``{**keys, name: label, "k", "n", "share", "lo", "hi"}``."""
+    from ..stats import wilson
+    keys = list(keys)
+    rows = []
+    for k, g in df.groupby(keys, sort=False):
+        n = len(g)
+        counts = {lab: int((g[column] == lab).sum()) for lab in labels}
+        for lab, parts in (combined or {}).items():
+            counts[lab] = sum(counts[p] for p in parts)
+        for lab, c in counts.items():
+            p, lo, hi = wilson(c, n, alpha)
+            rows.append({**dict(zip(keys, k if isinstance(k, tuple) else (k,))), name: lab, "k": c, "n": n,
+                         "share": p, "lo": lo, "hi": hi})
+    return rows
+
+
 @dataclass(frozen=True)
 class Choice:
     """What a rollout (or a task) does: the object it acts on and where that object ends.

@@ -255,11 +255,26 @@ def oracle_check(suites=SUITES, cells=CELLS, n: int = 3, seed: int = 0, tasks: d
             if cache.get("env") is not None:
                 cache["env"].close()
     details = pd.DataFrame(rows)
-    summary = (details.groupby(["suite", "cell"], sort=False)["success"]
-               .agg(n="count", successes="sum").reset_index())
-    summary["successes"] = summary["successes"].astype(int)
-    summary["rate"] = summary["successes"] / summary["n"]
+    summary = oracle_summary(details)
     return (summary, details) if return_details else summary
+
+
+def oracle_summary(rows):
+    """The one oracle summary (the workflow's ``oracle_check`` table and :func:`oracle_check`):
+    per suite x cell, in the paper's order, the episodes ``n``, oracle ``successes``, episodes
+    whose parse matched the goals (``parsed``) and ``rate`` = successes / n (4 decimals).
+    ``rows``: per-episode dicts or a frame with suite, cell, success, parse_matches."""
+    import pandas as pd
+    df = pd.DataFrame(rows)
+    order = {"spatial": 0, "object": 1, "goal": 2, "long": 3}
+    cells = ["id", "sem", "obj", "swap", "task", "env"]
+    out = (df.groupby(["suite", "cell"]).agg(n=("success", "size"), successes=("success", "sum"),
+                                             parsed=("parse_matches", "sum"))
+             .reset_index())
+    out["rate"] = (out.successes / out.n).round(4)
+    out = out.sort_values(["suite", "cell"], key=lambda c: c.map(order) if c.name == "suite"
+                          else c.map({k: i for i, k in enumerate(cells)}))
+    return out.reset_index(drop=True)
 
 
 def main(argv=None) -> None:

@@ -35,17 +35,9 @@ def oracle_rows(episode_files) -> list[dict]:
 
 
 def oracle_table(rows):
-    import pandas as pd
-    df = pd.DataFrame(rows)
-    order = {"spatial": 0, "object": 1, "goal": 2, "long": 3}
-    cells = ["id", "sem", "obj", "swap", "task", "env"]
-    out = (df.groupby(["suite", "cell"]).agg(n=("success", "size"), successes=("success", "sum"),
-                                             parsed=("parse_matches", "sum"))
-             .reset_index())
-    out["rate"] = (out.successes / out.n).round(4)
-    out = out.sort_values(["suite", "cell"], key=lambda c: c.map(order) if c.name == "suite"
-                          else c.map({k: i for i, k in enumerate(cells)}))
-    return out.reset_index(drop=True)
+    """The oracle table of per-episode oracle rows (:func:`ectlab.eval.oracle.oracle_summary`)."""
+    from .oracle import oracle_summary
+    return oracle_summary(rows)
 
 
 def _embedding_table(paths) -> dict:
@@ -134,45 +126,38 @@ def label_model_suite(*, records_path: str, demo_files, out_path: str, max_per_t
     return {"episodes": len(df), "labels": pd.Series(df.coarse_label).value_counts().to_dict()}
 
 
-def label_share_table(label_files):
+LABEL_KEYS = ["suite", "arch", "method", "scale", "cell"]
+
+
+def _rounded(rows: list[dict], decimals: int = 4) -> list[dict]:
+    return [{**r, "share": round(r["share"], decimals), "lo": round(r["lo"], decimals),
+             "hi": round(r["hi"], decimals)} for r in rows]
+
+
+def label_share_table(label_files, alpha: float = 0.05):
     """Share of each coarse label per suite x arch x method x scale x cell (pooled over
-    seeds and episodes), with Wilson 95% intervals (ectlab.stats.wilson)."""
+    seeds and episodes), with ``1 - alpha`` Wilson intervals
+    (:func:`ectlab.eval.labels.label_share_rows`, the computation the paper table
+    ``label_shares`` shares)."""
     import pandas as pd
 
-    from ..stats import wilson
-    from .labels import COARSE_LABELS
+    from .labels import label_share_rows
     df = pd.concat([pd.read_parquet(p) for p in label_files], ignore_index=True)
-    rows = []
-    keys = ["suite", "arch", "method", "scale", "cell"]
-    for k, g in df.groupby(keys, sort=False):
-        n = len(g)
-        for lab in COARSE_LABELS:
-            c = int((g.coarse_label == lab).sum())
-            p, lo, hi = wilson(c, n)
-            rows.append(dict(zip(keys, k), label=lab, k=c, n=n, share=round(p, 4), lo=round(lo, 4), hi=round(hi, 4)))
-    return pd.DataFrame(rows)
+    return pd.DataFrame(_rounded(label_share_rows(df, LABEL_KEYS, alpha=alpha)))
 
 
-def label_threeway_table(label_files, cells=("swap", "task")):
+def label_threeway_table(label_files, cells=("swap", "task"), alpha: float = 0.05):
     """The paper's three-way summary (Table threeway_human) of the choice labels on the
     counterfactual cells' failures and successes: per suite x arch x method x scale x cell,
     the share that follows the changed requirement (correct + near_correct), is
-    retrieval-like (source + other-task retrieval) or collapses, Wilson 95% intervals."""
+    retrieval-like (source + other-task retrieval) or collapses, ``1 - alpha`` Wilson intervals."""
     import pandas as pd
 
-    from ..stats import wilson
-    from .labels import THREEWAY_LABELS
+    from .labels import THREEWAY_LABELS, label_share_rows
     df = pd.concat([pd.read_parquet(p) for p in label_files], ignore_index=True)
     df = df[df.cell.isin(list(cells)) & df.threeway.notna()]
-    rows = []
-    keys = ["suite", "arch", "method", "scale", "cell"]
-    for k, g in df.groupby(keys, sort=False):
-        for lab in THREEWAY_LABELS:
-            c = int((g.threeway == lab).sum())
-            p, lo, hi = wilson(c, len(g))
-            rows.append(dict(zip(keys, k), summary=lab, k=c, n=len(g), share=round(p, 4), lo=round(lo, 4),
-                             hi=round(hi, 4)))
-    return pd.DataFrame(rows, columns=keys + ["summary", "k", "n", "share", "lo", "hi"])
+    rows = label_share_rows(df, LABEL_KEYS, column="threeway", labels=THREEWAY_LABELS, name="summary", alpha=alpha)
+    return pd.DataFrame(_rounded(rows), columns=LABEL_KEYS + ["summary", "k", "n", "share", "lo", "hi"])
 
 
 def label_agreement_table(label_files):

@@ -43,3 +43,21 @@ def demo_path(suite, task):
 def all_demo_paths(wildcards=None):
     """Demo files of every configured task (usable directly as a rule input)."""
     return [demo_path(suite, task) for suite, task in suite_tasks()]
+
+
+# ---- the registry of tables and figures (ectlab.report.registry)
+from ectlab.report.registry import ARTIFACTS, artifact as _artifact
+
+
+def outputs(name, prefix=""):
+    """The output files of the registered table / figure `name` as `output:` keywords
+    (`prefix` + the file key, e.g. csv, md, tex, png); the first is in the Snakemake report
+    with the registered caption (workflow/report/<name>.rst), category and stage."""
+    a = _artifact(name)
+    out = {}
+    for i, (key, path) in enumerate(a.files.items()):
+        out[prefix + key] = path if i else report(
+            path, caption=f"../report/{a.caption}", category=a.category, subcategory=a.subcategory,
+            labels={a.kind: name},
+        )
+    return out

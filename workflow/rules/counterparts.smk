@@ -67,8 +67,7 @@ rule counterpart_yield:
     input:
         all_counterpart_paths("summary"),
     output:
-        csv="results/tables/counterpart_yield.csv",
-        md="results/tables/counterpart_yield.md",
+        **outputs("counterpart_yield"),
     log:
         "results/logs/counterpart_yield.log",
     params:
@@ -82,7 +81,7 @@ rule conditional_support_figure:
     input:
         all_counterpart_paths("summary"),
     output:
-        "results/figures/conditional_support.png",
+        **outputs("conditional_support"),
     log:
         "results/logs/conditional_support_figure.log",
     params:
@@ -97,7 +96,7 @@ rule counterpart_filmstrip:
         demos=[demo_path(s, task_ids(s)[0]) for s in SUITES],
         counterparts=[counterpart_path(s, task_ids(s)[0], "demos") for s in SUITES],
     output:
-        "results/figures/counterpart_filmstrip.png",
+        **outputs("counterpart_filmstrip"),
     log:
         "results/logs/counterpart_filmstrip.log",
     resources:

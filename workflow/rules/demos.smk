@@ -36,8 +36,7 @@ rule demo_stats:
     input:
         all_demo_paths,
     output:
-        csv="results/tables/demo_stats.csv",
-        md="results/tables/demo_stats.md",
+        **outputs("demo_stats"),
     log:
         "results/logs/demo_stats.log",
     params:
@@ -51,7 +50,7 @@ rule scenes_figure:
     input:
         all_demo_paths,
     output:
-        "results/figures/scenes.png",
+        **outputs("scenes"),
     log:
         "results/logs/scenes_figure.log",
     resources:

@@ -78,8 +78,7 @@ rule oracle_check:
     input:
         [f"results/oracle/{s}.csv" for s in SUITES],
     output:
-        csv="results/tables/oracle_check.csv",
-        md="results/tables/oracle_check.md",
+        **outputs("oracle_check"),
     log:
         "results/logs/oracle_check.log",
     params:
@@ -207,20 +206,14 @@ rule label_table:
     input:
         all_label_paths(),
     output:
-        csv="results/tables/behaviour_labels.csv",
-        md="results/tables/behaviour_labels.md",
-        threeway_csv=report("results/tables/label_threeway.csv", caption="../report/label_threeway.rst",
-                            category="Tables", labels={"table": "label_threeway"}),
-        threeway_md="results/tables/label_threeway.md",
-        threeway_tex="results/tables/label_threeway.tex",
-        agreement_csv=report("results/tables/label_agreement.csv", caption="../report/label_agreement.rst",
-                             category="Tables", labels={"table": "label_agreement"}),
-        agreement_md="results/tables/label_agreement.md",
-        agreement_tex="results/tables/label_agreement.tex",
+        **outputs("behaviour_labels"),
+        **outputs("label_threeway", prefix="threeway_"),
+        **outputs("label_agreement", prefix="agreement_"),
     log:
         "results/logs/label_table.log",
     params:
         code=code("label_table.py"),
+        alpha=config["stats"]["alpha"],
     script:
         "../scripts/label_table.py"
 
@@ -302,10 +295,7 @@ rule stress_table:
         records=stress_paths(),
         episodes=[f"results/episodes/{s}/stress.hdf5" for s in stress_suites()],
     output:
-        csv=report("results/tables/stress_probe.csv", caption="../report/stress_probe.rst", category="Tables",
-                   labels={"table": "stress_probe"}),
-        md="results/tables/stress_probe.md",
-        tex="results/tables/stress_probe.tex",
+        **outputs("stress_probe"),
     log:
         "results/logs/stress_table.log",
     params:
@@ -395,10 +385,7 @@ rule probe_table:
     input:
         probe_paths(),
     output:
-        csv=report("results/tables/probe_labels.csv", caption="../report/probe_labels.rst", category="Tables",
-                   labels={"table": "probe_labels"}),
-        md="results/tables/probe_labels.md",
-        tex="results/tables/probe_labels.tex",
+        **outputs("probe_labels"),
     log:
         "results/logs/probe_table.log",
     params:
@@ -448,8 +435,7 @@ rule external_table:
     input:
         external_paths(),
     output:
-        csv="results/tables/external_policies.csv",
-        md="results/tables/external_policies.md",
+        **outputs("external_policies"),
     log:
         "results/logs/external_table.log",
     params:

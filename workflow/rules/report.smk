@@ -1,30 +1,13 @@
 # Stage 5: the paper's tables and figures from the evaluation records, and the
-# Snakemake report (`snakemake --report results/report.html`).  All statistics live in
-# ectlab.paper_tables / ectlab.paper_figures; the scripts only forward arguments.
+# Snakemake report (`snakemake --report results/report.html`).  The tables and figures of
+# every stage, their rules, inputs, parameters and captions are registered once in
+# ectlab.report.registry; the paper rules below are generated from it, and every rule that
+# writes a registered file declares it with outputs(name) (common.smk), which puts it in the
+# report.  All statistics live in ectlab.paper_tables / ectlab.paper_figures.
 
 STATS = config["stats"]
 
-#: table -> (inputs it reads, statistics parameters it takes)
-PAPER_TABLES = {
-    "five_cell": (("records", "replay"), ("alpha",)),
-    "counterfactual_main": (("records", "replay"), ("main_scale", "alpha")),
-    "decomposition": (("records",), ("B", "seed", "alpha", "main_scale")),
-    "per_seed": (("records",), ("main_scale",)),
-    "key_deltas": (("records",), ("B", "seed", "alpha", "main_scale")),
-    "sweep": (("records",), ("alpha",)),
-    "cross_arch": (("records",), ("main_scale", "alpha")),
-    "label_shares": (("labels",), ("alpha",)),
-    "source_completion": (("records", "labels"), ("alpha",)),
-}
-#: figure -> (inputs it reads, parameters it takes)
-PAPER_FIGURES = {
-    "cell_success": (("records",), ("alpha",)),
-    "ect_gains": (("records",), ("main_scale", "alpha")),
-    "trajectory_envelope": (("records", "labels", "demos", "subsets"), ("main_scale",)),
-    "label_composition": (("labels",), ("alpha",)),
-}
-TABLE_EXTS = ("csv", "md", "tex")
-FIGURE_EXTS = ("png", "pdf")
+from ectlab.report.registry import paper_figures, paper_tables
 
 
 def stats_params(names):
@@ -35,38 +18,32 @@ def stats_params(names):
 
 
 def paper_table_paths():
-    names = list(PAPER_TABLES) + ["swap_coverage"]
-    return [f"results/tables/{n}.{e}" for n in names for e in TABLE_EXTS]
+    """Every file of the stage-5 tables (the generated rules and swap coverage)."""
+    names = [a.name for a in paper_tables()] + ["swap_coverage"]
+    return [p for n in names for p in ARTIFACTS[n].files.values()]
 
 
 def paper_figure_paths():
-    return [f"results/figures/{n}.{e}" for n in PAPER_FIGURES for e in FIGURE_EXTS]
+    return [p for a in paper_figures() for p in a.files.values()]
 
 
-for _table, (_needs, _stats) in PAPER_TABLES.items():
+for _a in paper_tables():
 
     rule:
         name:
-            f"paper_table_{_table}"
+            _a.rule
         input:
-            records=(all_eval_paths() if "records" in _needs else [])
-            + (replay_eval_paths() if "replay" in _needs else []),
-            labels=all_label_paths() if "labels" in _needs else [],
+            records=(all_eval_paths() if "records" in _a.inputs else [])
+            + (replay_eval_paths() if "replay" in _a.inputs else []),
+            labels=all_label_paths() if "labels" in _a.inputs else [],
         output:
-            csv=report(
-                f"results/tables/{_table}.csv",
-                caption=f"../report/{_table}.rst",
-                category="Tables",
-                labels={"table": _table},
-            ),
-            md=f"results/tables/{_table}.md",
-            tex=f"results/tables/{_table}.tex",
+            **outputs(_a.name),
         log:
-            f"results/logs/paper/table_{_table}.log",
+            f"results/logs/paper/table_{_a.name}.log",
         params:
             code=code("paper_table.py"),
-            table=_table,
-            options=stats_params(_stats),
+            table=_a.name,
+            options=stats_params(_a.params),
         script:
             "../scripts/paper_table.py"
 
@@ -80,15 +57,8 @@ rule paper_table_swap_coverage:
         pair_index="results/counterparts/pair_index.csv",
         subsets="results/subsets/subsets.json",
     output:
-        csv=report(
-            "results/tables/swap_coverage.csv",
-            caption="../report/swap_coverage.rst",
-            category="Tables",
-            labels={"table": "swap_coverage"},
-        ),
-        md="results/tables/swap_coverage.md",
-        tex="results/tables/swap_coverage.tex",
-        distances="results/tables/swap_coverage_episodes.csv",
+        **outputs("swap_coverage"),
+        **outputs("swap_coverage_episodes", prefix="distances_"),
     log:
         "results/logs/paper/table_swap_coverage.log",
     params:
@@ -99,30 +69,24 @@ rule paper_table_swap_coverage:
         "../scripts/paper_swap_coverage.py"
 
 
-for _figure, (_needs, _stats) in PAPER_FIGURES.items():
+for _a in paper_figures():
 
     rule:
         name:
-            f"paper_figure_{_figure}"
+            _a.rule
         input:
-            records=all_eval_paths() if "records" in _needs else [],
-            labels=all_label_paths() if "labels" in _needs else [],
-            demos=all_demo_paths() if "demos" in _needs else [],
-            subsets=["results/subsets/subsets.json"] if "subsets" in _needs else [],
+            records=all_eval_paths() if "records" in _a.inputs else [],
+            labels=all_label_paths() if "labels" in _a.inputs else [],
+            demos=all_demo_paths() if "demos" in _a.inputs else [],
+            subsets=["results/subsets/subsets.json"] if "subsets" in _a.inputs else [],
         output:
-            png=report(
-                f"results/figures/{_figure}.png",
-                caption=f"../report/{_figure}.rst",
-                category="Figures",
-                labels={"figure": _figure},
-            ),
-            pdf=f"results/figures/{_figure}.pdf",
+            **outputs(_a.name),
         log:
-            f"results/logs/paper/figure_{_figure}.log",
+            f"results/logs/paper/figure_{_a.name}.log",
         params:
             code=code("paper_figure.py"),
-            figure=_figure,
-            options=stats_params(_stats),
+            figure=_a.name,
+            options=stats_params(_a.params),
         resources:
             mem_mb=2000,
         script:

@@ -168,7 +168,7 @@ rule training_curves:
     input:
         [f"{model_dir(*j)}/log.csv" for j in training_jobs()],
     output:
-        "results/figures/training_curves.png",
+        **outputs("training_curves"),
     log:
         "results/logs/training_curves.log",
     params:
@@ -183,9 +183,8 @@ rule validation_table:
     input:
         [f"{model_dir(*j)}/validation.json" for j in training_jobs()],
     output:
-        csv="results/tables/validation.csv",
-        md="results/tables/validation.md",
-        png="results/figures/validation.png",
+        **outputs("validation"),
+        **outputs("validation_curves"),
     log:
         "results/logs/validation_table.log",
     params:
