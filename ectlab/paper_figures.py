@@ -28,8 +28,9 @@ from .eval.cells import CELL_INFO, CELLS, COUNTERFACTUAL_CELLS, NUISANCE_CELLS
 from .eval.labels import COARSE_LABELS
 from .figures import save_figure
 from .paper_tables import (ARCH_ORDER, CELL_LABEL, COARSE_LABEL_TEXT, METHOD_LABEL, REFERENCE, SUITE_LABEL,
-                           SUITE_ORDER, TABLE_COLUMNS, _models, _present, counterfactual_main, five_cell,
-                           label_shares, prepare_records, read_labels, read_records)
+                           SUITE_ORDER, TABLE_COLUMNS, _present, counterfactual_main, five_cell,
+                           label_shares, model_keys, prepare_records, read_labels,
+                           read_records)
 from .report.registry import paper_figures
 
 __all__ = ["cell_success_figure", "ect_gains_figure", "trajectory_envelope_figure", "label_composition_figure",
@@ -130,7 +131,7 @@ def cell_success_figure(records: pd.DataFrame, outputs: Sequence[str], alpha: fl
     t = five_cell(records, alpha=alpha) if len(records) else pd.DataFrame(columns=["suite"])
     suites = _present(t["suite"], SUITE_ORDER) if len(t) else []
     fig, axes = _suite_axes(suites or ["-"])
-    models = _models(t) if len(t) else []
+    models = model_keys(t) if len(t) else []
     for ax, suite in zip(axes, suites or [None]):
         if suite is None:
             _empty_axes(ax)
@@ -180,7 +181,7 @@ def ect_gains_figure(records: pd.DataFrame, outputs: Sequence[str], main_scale: 
     g = g[g["gain"].notna()] if len(g) else g
     suites = _present(g["suite"], SUITE_ORDER) if len(g) else []
     fig, axes = _suite_axes(suites or ["-"])
-    models = _models(g) if len(g) else []
+    models = model_keys(g) if len(g) else []
     for ax, suite in zip(axes, suites or [None]):
         if suite is None:
             _empty_axes(ax, "no ECT model with a Standard reference")
@@ -331,7 +332,7 @@ def trajectory_envelope_figure(records: pd.DataFrame, demo_files: Sequence[str],
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.4 * ncol, 3.1 * nrow), dpi=DPI, squeeze=False)
     if not suites:
         _empty_axes(axes[0][0], "no perturbed rollouts")
-    models = _models(df) if len(df) else []
+    models = model_keys(df) if len(df) else []
     for i, suite in enumerate(suites):
         for j, cell in enumerate(cols):
             ax = axes[i][j]
@@ -389,7 +390,7 @@ def label_composition_figure(labels: pd.DataFrame, outputs: Sequence[str], alpha
     t = t[~t["aggregate"].astype(bool)] if len(t) else t
     suites = _present(t["suite"], SUITE_ORDER) if len(t) else []
     fig, axes = _suite_axes(suites or ["-"], height=3.3, width=4.0)
-    models = _models(t) if len(t) else []
+    models = model_keys(t) if len(t) else []
     for ax, suite in zip(axes, suites or [None]):
         if suite is None:
             _empty_axes(ax, "no labels")

@@ -47,7 +47,7 @@ __all__ = [
     "five_cell", "counterfactual_main", "decomposition", "per_seed", "key_deltas", "sweep",
     "cross_arch", "label_shares", "source_completion", "swap_coverage", "swap_distances",
     "layout_distance", "read_records", "read_labels", "read_layouts", "write_table", "make_table",
-    "make_swap_coverage", "TABLES", "DECIMALS",
+    "make_swap_coverage", "TABLES", "DECIMALS", "model_keys",
 ]
 
 SUITE_ORDER = ("spatial", "object", "goal", "long")
@@ -196,9 +196,12 @@ def summarise(df: pd.DataFrame, keys: Sequence[str], value: str = "success", alp
     return pd.DataFrame(rows, columns=cols)
 
 
-def _models(df: pd.DataFrame) -> list[tuple]:
+def model_keys(df: pd.DataFrame) -> list[tuple]:
     m = df[["arch", "method", "scale"]].drop_duplicates()
     return list(sort_rows(m, ["arch", "method", "scale"]).itertuples(index=False, name=None))
+
+
+_models = model_keys        # the old private name
 
 
 def _boot_seed(seed: int, *parts) -> int:

@@ -246,12 +246,15 @@ def invalid_reason(scene: Scene, goals=()) -> str | None:
     return None
 
 
-def _with_pos(scene: Scene, moves: dict[str, tuple[float, float]]) -> Scene:
+def with_pos(scene: Scene, moves: dict[str, tuple[float, float]]) -> Scene:
     fx = tuple(replace(f, pos=tuple(float(v) for v in moves[f.name])) if f.name in moves else f
                for f in scene.fixtures)
     ob = tuple(replace(o, pos=tuple(float(v) for v in moves[o.name])) if o.name in moves else o
                for o in scene.objects)
     return Scene(fx, ob, scene.environment)
+
+
+_with_pos = with_pos        # the old private name
 
 
 def _pos(scene: Scene, name: str) -> tuple[float, float]:
@@ -431,7 +434,7 @@ def _relocate(scene: Scene, fixed: set[str], goals, rng, tries: int = 300) -> tu
             return None
         for _ in range(tries):
             p = (float(rng.uniform(-0.25, 0.22)), float(rng.uniform(-0.28, 0.28)))
-            cand = _with_pos(scene, {name: p})
+            cand = with_pos(scene, {name: p})
             r = invalid_reason(cand, goals)
             if r is None or name not in r:
                 scene = cand
@@ -510,7 +513,7 @@ def apply_swap(spec, base, rng) -> Perturbed:
         for t, a, b in cands:
             if t != tier:
                 continue
-            scene = _with_pos(base, {a: _pos(base, b), b: _pos(base, a)})
+            scene = with_pos(base, {a: _pos(base, b), b: _pos(base, a)})
             goals, why = evaluate(scene)
             if goals is not None:
                 valid.append((a, b, scene, goals))
@@ -521,7 +524,7 @@ def apply_swap(spec, base, rng) -> Perturbed:
     # fallback: fixture exchanges with the colliding objects moved out of the way
     order = [c for c in cands if c[0] == 1] + [c for c in cands if c[0] == 0]
     for t, a, b in order:
-        scene = _with_pos(base, {a: _pos(base, b), b: _pos(base, a)})
+        scene = with_pos(base, {a: _pos(base, b), b: _pos(base, a)})
         fixed = {a, b}
         goals, why = _swap_goals(spec, scene)
         if why:
@@ -828,7 +831,7 @@ def write_cell_file(out_dir: str | os.PathLike, suite: str, cell: str, n: int, s
     return save_episodes(episode_file(out_dir, suite, cell), eps)
 
 
-__all__ = ["CELLS", "CELL_INFO", "Cell", "Episode", "CellError", "EpisodeFileError", "SUITES",
+__all__ = ["with_pos", "CELLS", "CELL_INFO", "Cell", "Episode", "CellError", "EpisodeFileError", "SUITES",
            "make_episodes", "make_suite_cell", "save_episodes", "load_episodes", "write_cell_file",
            "episode_file", "delivered_instruction", "perturb", "task_options", "swap_candidates",
            "invalid_reason", "named_colour_types", "NUISANCE_CELLS", "COUNTERFACTUAL_CELLS", "PROTOCOLS"]

@@ -43,7 +43,7 @@ from typing import Sequence
 import numpy as np
 
 from ..seeding import derive_seed
-from .cells import Episode, _with_pos, base_scene, initial_state, invalid_reason
+from .cells import Episode, with_pos, base_scene, initial_state, invalid_reason
 from ..tasks.suites import get_task
 
 RESAMPLE_LEN = 50
@@ -359,10 +359,10 @@ def make_stress_episodes(task: str, n: int, seed: int, suite: str = "object", sh
         chosen = None
         for d in rng.permutation(others):
             d = str(d)
-            swapped = _with_pos(base, {named: base.object(d).pos, d: slot})
+            swapped = with_pos(base, {named: base.object(d).pos, d: slot})
             for ang in rng.permutation(16) * (2 * np.pi / 16):
                 off = (shift * float(np.cos(ang)), shift * float(np.sin(ang)))
-                scene = _with_pos(swapped, {d: (slot[0] + off[0], slot[1] + off[1])})
+                scene = with_pos(swapped, {d: (slot[0] + off[0], slot[1] + off[1])})
                 if invalid_reason(scene, spec.goals) is None:
                     chosen = (d, off, scene)
                     break

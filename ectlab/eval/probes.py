@@ -35,7 +35,7 @@ import numpy as np
 from ..seeding import derive_seed
 from ..tasks.suites import get_task
 from . import instructions as lang
-from .cells import (SPATIAL_MARGIN, Episode, _with_pos, base_scene, goal_options,
+from .cells import (SPATIAL_MARGIN, Episode, with_pos, base_scene, goal_options,
                     initial_state, invalid_reason, requirement_change, task_options, task_text, training_instructions)
 
 PROBE_RULES = {
@@ -95,14 +95,14 @@ def probe_options(spec, base, rule: str) -> list[tuple[str, tuple, object]]:
         for o in base.objects:
             if o.name == g[1]:
                 continue
-            scene = _with_pos(base, {g[1]: base.object(o.name).pos, o.name: base.object(g[1]).pos})
+            scene = with_pos(base, {g[1]: base.object(o.name).pos, o.name: base.object(g[1]).pos})
             out.append((spec.instruction, tuple(spec.goals), scene))
         return out
     if rule == "R_o2":
         g = spec.goals[0]
         p = base.object(g[1]).pos
         return [(spec.instruction, tuple(spec.goals),
-                 _with_pos(base, {g[1]: (p[0] + SHIFT * np.cos(a), p[1] + SHIFT * np.sin(a))}))
+                 with_pos(base, {g[1]: (p[0] + SHIFT * np.cos(a), p[1] + SHIFT * np.sin(a))}))
                 for a in np.arange(16) * (2 * np.pi / 16)]
     if suite == "goal":
         opts = goal_options(spec, base)
