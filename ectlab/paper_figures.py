@@ -28,8 +28,10 @@ from .eval.cells import CELL_INFO, CELLS, COUNTERFACTUAL_CELLS, NUISANCE_CELLS
 from .eval.labels import COARSE_LABELS
 from .figures import save_figure
 from .paper_tables import (ARCH_ORDER, CELL_LABEL, COARSE_LABEL_TEXT, METHOD_LABEL, REFERENCE, SUITE_LABEL,
-                           SUITE_ORDER, TABLE_COLUMNS, _models, _present, counterfactual_main, five_cell,
-                           label_shares, prepare_records, read_labels, read_records)
+                           SUITE_ORDER, TABLE_COLUMNS, _present, counterfactual_main, five_cell,
+                           label_shares, model_keys, prepare_records, read_labels,
+                           read_records)
+from .report.registry import paper_figures
 
 __all__ = ["cell_success_figure", "ect_gains_figure", "trajectory_envelope_figure", "label_composition_figure",
            "envelope", "medoid", "make_figure", "FIGURES"]
@@ -129,7 +131,7 @@ def cell_success_figure(records: pd.DataFrame, outputs: Sequence[str], alpha: fl
     t = five_cell(records, alpha=alpha) if len(records) else pd.DataFrame(columns=["suite"])
     suites = _present(t["suite"], SUITE_ORDER) if len(t) else []
     fig, axes = _suite_axes(suites or ["-"])
-    models = _models(t) if len(t) else []
+    models = model_keys(t) if len(t) else []
     for ax, suite in zip(axes, suites or [None]):
         if suite is None:
             _empty_axes(ax)
@@ -179,7 +181,7 @@ def ect_gains_figure(records: pd.DataFrame, outputs: Sequence[str], main_scale: 
     g = g[g["gain"].notna()] if len(g) else g
     suites = _present(g["suite"], SUITE_ORDER) if len(g) else []
     fig, axes = _suite_axes(suites or ["-"])
-    models = _models(g) if len(g) else []
+    models = model_keys(g) if len(g) else []
     for ax, suite in zip(axes, suites or [None]):
         if suite is None:
             _empty_axes(ax, "no ECT model with a Standard reference")
@@ -265,7 +267,8 @@ def _draw_envelope(ax, mean: np.ndarray, r: np.ndarray, color, label: str, lim) 
 
 def _demo_paths(demo_files: Sequence[str], subsets: Mapping | None, scale: int) -> dict[str, dict]:
     """{task: {"suite", "goals", "paths": [(T, 3) EEF positions]}} of the training pool."""
-    from .demos import open_demo_file
+    from .io import as_str as s
+    from .io import demo_names, open_demo_file
     pool = None
     if subsets is not None:
         pool = {os.path.normpath(k): set(v) for k, v in subsets.get(str(int(scale)), {}).items()}
@@ -273,12 +276,10 @@ def _demo_paths(demo_files: Sequence[str], subsets: Mapping | None, scale: int) 
     for p in sorted({os.path.normpath(os.fspath(p)) for p in demo_files}):
         keep = None if pool is None else pool.get(p)
         with open_demo_file(p) as f:
-            def s(v):
-                return v.decode() if isinstance(v, bytes) else str(v)
             task = s(f.attrs["task"])
             goals = json.loads(s(f.attrs["goals"])) if "goals" in f.attrs else None
             paths = []
-            for name in sorted(f["data"].keys(), key=lambda k: int(k.rsplit("_", 1)[-1])):
+            for name in demo_names(f):
                 if keep is not None and name not in keep:
                     continue
                 paths.append(f["data"][name]["obs/ee_pos"][()].astype(float))
@@ -331,7 +332,7 @@ def trajectory_envelope_figure(records: pd.DataFrame, demo_files: Sequence[str],
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.4 * ncol, 3.1 * nrow), dpi=DPI, squeeze=False)
     if not suites:
         _empty_axes(axes[0][0], "no perturbed rollouts")
-    models = _models(df) if len(df) else []
+    models = model_keys(df) if len(df) else []
     for i, suite in enumerate(suites):
         for j, cell in enumerate(cols):
             ax = axes[i][j]
@@ -389,7 +390,7 @@ def label_composition_figure(labels: pd.DataFrame, outputs: Sequence[str], alpha
     t = t[~t["aggregate"].astype(bool)] if len(t) else t
     suites = _present(t["suite"], SUITE_ORDER) if len(t) else []
     fig, axes = _suite_axes(suites or ["-"], height=3.3, width=4.0)
-    models = _models(t) if len(t) else []
+    models = model_keys(t) if len(t) else []
     for ax, suite in zip(axes, suites or [None]):
         if suite is None:
             _empty_axes(ax, "no labels")
@@ -435,7 +436,7 @@ def label_composition_figure(labels: pd.DataFrame, outputs: Sequence[str], alpha
 
 
 # ----------------------------------------------------------------------------- workflow entry
-FIGURES = ("cell_success", "ect_gains", "trajectory_envelope", "label_composition")
+FIGURES = tuple(a.name for a in paper_figures())     # ectlab.report.registry
 
 
 def make_figure(name: str, *, outputs: Sequence[str], records: Sequence = (), labels: Sequence = (),

@@ -38,7 +38,7 @@ import numpy as np
 import pandas as pd
 
 from .eval.cells import CELL_INFO, CELLS, COUNTERFACTUAL_CELLS
-from .eval.labels import COARSE_LABELS
+from .eval.labels import COARSE_LABELS, label_share_rows
 from .seeding import derive_seed
 from .stats import fmt_ci, fmt_pct, hierarchical_bootstrap_diff, newcombe, seed_mean_sd, wilson
 from .tables import to_latex, to_markdown
@@ -47,7 +47,7 @@ __all__ = [
     "five_cell", "counterfactual_main", "decomposition", "per_seed", "key_deltas", "sweep",
     "cross_arch", "label_shares", "source_completion", "swap_coverage", "swap_distances",
     "layout_distance", "read_records", "read_labels", "read_layouts", "write_table", "make_table",
-    "make_swap_coverage", "TABLES", "DECIMALS",
+    "make_swap_coverage", "TABLES", "DECIMALS", "model_keys",
 ]
 
 SUITE_ORDER = ("spatial", "object", "goal", "long")
@@ -196,9 +196,12 @@ def summarise(df: pd.DataFrame, keys: Sequence[str], value: str = "success", alp
     return pd.DataFrame(rows, columns=cols)
 
 
-def _models(df: pd.DataFrame) -> list[tuple]:
+def model_keys(df: pd.DataFrame) -> list[tuple]:
     m = df[["arch", "method", "scale"]].drop_duplicates()
     return list(sort_rows(m, ["arch", "method", "scale"]).itertuples(index=False, name=None))
+
+
+_models = model_keys        # the old private name
 
 
 def _boot_seed(seed: int, *parts) -> int:
@@ -563,17 +566,10 @@ def label_shares(labels: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
     if labels is None or not len(labels):
         return _empty(cols)
     df = prepare_records(labels, ("arch", "method", "scale", "seed", "suite", "cell", "coarse_label"))
-    rows = []
     keys = ["suite", "arch", "method", "scale", "cell"]
-    for k, g in df.groupby(keys, sort=False):
-        n = len(g)
-        counts = {lab: int((g["coarse_label"] == lab).sum()) for lab in COARSE_LABELS}
-        counts["retrieval_like"] = counts["source_retrieval"] + counts["other_task_retrieval"]
-        for lab in LABEL_ORDER:
-            p, lo, hi = wilson(counts[lab], n, alpha)
-            rows.append(dict(zip(keys, k), label=lab, aggregate=lab == "retrieval_like", k=counts[lab], n=n,
-                             share=p, lo=lo, hi=hi))
-    out = pd.DataFrame(rows, columns=cols)
+    rows = label_share_rows(df, keys, combined={"retrieval_like": ("source_retrieval", "other_task_retrieval")},
+                            alpha=alpha)
+    out = pd.DataFrame([{**r, "aggregate": r["label"] == "retrieval_like"} for r in rows], columns=cols)
     return _round(sort_rows(out, keys + ["label"]))
 
 
@@ -739,16 +735,6 @@ def swap_coverage_display(tidy: pd.DataFrame) -> pd.DataFrame:
     })
 
 
-def _attr(v) -> str:
-    return v.decode() if isinstance(v, bytes) else str(v)
-
-
-def _scene_layout(scene_json: str) -> dict:
-    d = json.loads(scene_json)
-    return {x["name"]: [float(x["pos"][0]), float(x["pos"][1]), float(x.get("yaw", 0.0))]
-            for x in (*d["fixtures"], *d["objects"])}
-
-
 def _norm(p) -> str:
     return os.path.normpath(os.fspath(p))
 
@@ -764,8 +750,9 @@ def read_layouts(*, episode_files: Sequence = (), demo_files: Sequence = (), cou
     * transformed: the ``layout`` of every counterpart whose source demo is in that pool
       (and, with ``pair_index``, that the pair index lists).
     """
-    from .demos import open_demo_file
-    from .eval.cells import open_episode_file
+    from .io import as_str as _attr
+    from .io import demo_layout, episode_names, iter_demos, open_counterpart_file, open_demo_file, open_episode_file
+    from .io import scene_layout as _scene_layout
     if isinstance(subsets, (str, os.PathLike)):
         with open(subsets) as fh:
             subsets = json.load(fh)
@@ -781,7 +768,7 @@ def read_layouts(*, episode_files: Sequence = (), demo_files: Sequence = (), cou
     eps, orig, trans = [], [], []
     for p in sorted({_norm(p) for p in episode_files}):
         with open_episode_file(p) as f:
-            for name in sorted(f["episodes"].keys()):
+            for name in episode_names(f):
                 g = f["episodes"][name]
                 eps.append({"suite": _attr(g.attrs["suite"]), "task": _attr(g.attrs["task"]),
                             "cell": _attr(g.attrs["cell"]), "episode": int(g.attrs["episode"]),
@@ -790,24 +777,21 @@ def read_layouts(*, episode_files: Sequence = (), demo_files: Sequence = (), cou
         keep = None if pool is None else pool.get(p, pool.get(os.path.basename(p)))
         with open_demo_file(p) as f:
             suite, task = _attr(f.attrs["suite"]), _attr(f.attrs["task"])
-            for name in sorted(f["data"].keys(), key=lambda k: int(k.rsplit("_", 1)[-1])):
+            for name, g in iter_demos(f):
                 if keep is not None and name not in keep:
                     continue
-                orig.append({"suite": suite, "task": task, "demo": name,
-                             "layout": json.loads(_attr(f["data"][name].attrs["layout"]))})
+                orig.append({"suite": suite, "task": task, "demo": name, "layout": demo_layout(g)})
     for p in sorted({_norm(p) for p in counterpart_files}):
-        with open_demo_file(p) as f:
+        with open_counterpart_file(p) as f:
             suite, task = _attr(f.attrs["suite"]), _attr(f.attrs["task"])
-            src_file = _attr(f.attrs.get("source_file", ""))
+            src_file = _attr(f.attrs["source_file"])
             keep = None if pool is None else pool.get(src_file)
-            for name in sorted(f["data"].keys(), key=lambda k: int(k.rsplit("_", 1)[-1])):
-                g = f["data"][name]
+            for name, g in iter_demos(f):
                 if keep is not None and _attr(g.attrs["source_demo"]) not in keep:
                     continue
                 if listed is not None and (os.path.basename(p), name) not in listed:
                     continue
-                trans.append({"suite": suite, "task": task, "demo": name,
-                              "layout": json.loads(_attr(g.attrs["layout"]))})
+                trans.append({"suite": suite, "task": task, "demo": name, "layout": demo_layout(g)})
     cols = ["suite", "task", "layout"]
     return {"episodes": pd.DataFrame(eps, columns=["suite", "task", "cell", "episode", "layout"]),
             "originals": pd.DataFrame(orig, columns=cols[:2] + ["demo", "layout"]),
@@ -827,40 +811,14 @@ def write_table(tidy: pd.DataFrame, display: pd.DataFrame, csv: str, md: str, te
         fh.write(to_latex(display, floatfmt=".1f", caption=caption, label=label))
 
 
-#: name -> (builder, display, needs, caption)
-TABLES = {
-    "five_cell": (five_cell, five_cell_display, ("records",),
-                  "Success (%) per suite, model and cell: mean over training seeds, +- seed SD, "
-                  "[{level} Wilson interval of the rollouts pooled over seeds]."),
-    "counterfactual_main": (counterfactual_main, counterfactual_main_display, ("records",),
-                            "Counterfactual success (%) and gain over Standard of the same architecture "
-                            "(percentage points) with the {level} Newcombe interval of the pooled difference."),
-    "decomposition": (decomposition, decomposition_display, ("records",),
-                      "ECT data and ECT loss contributions (%): Delta-data = ECT data - Standard, Delta-loss = "
-                      "ECT data + ECT loss - ECT data, {level} hierarchical bootstrap intervals (seeds, then "
-                      "rollouts)."),
-    "per_seed": (per_seed, per_seed_display, ("records",),
-                 "Seed-level success rates (%) with their mean and sample standard deviation across seeds."),
-    "key_deltas": (key_deltas, key_deltas_display, ("records",),
-                   "Key ID and Swap deltas of ECT vs Standard (percentage points) with {level} Newcombe and "
-                   "hierarchical bootstrap intervals."),
-    "sweep": (sweep, sweep_display, ("records",),
-              "Standard models trained on 25/50/100% of the original demonstrations: success (%) per cell, "
-              "{level} Wilson intervals."),
-    "cross_arch": (cross_arch, cross_arch_display, ("records",),
-                   "Prefix vs cross architecture per method and cell: success (%) and difference with the {level} "
-                   "Newcombe interval."),
-    "label_shares": (label_shares, label_shares_display, ("labels",),
-                     "Automatic coarse behaviour labels: k/N (share % [{level} Wilson interval]) per suite, model "
-                     "and cell."),
-    "source_completion": (source_completion, source_completion_display, ("records", "labels"),
-                          "Source completion and NN source (%) of counterfactual rollouts per rule, {level} Wilson "
-                          "intervals."),
-}
-_PARAMS = {"five_cell": ("alpha",), "counterfactual_main": ("main_scale", "alpha"),
-           "decomposition": ("B", "seed", "alpha", "main_scale"), "per_seed": ("main_scale",),
-           "key_deltas": ("B", "seed", "alpha", "main_scale"), "sweep": ("alpha",),
-           "cross_arch": ("main_scale", "alpha"), "label_shares": ("alpha",), "source_completion": ("alpha",)}
+def _tables() -> dict:
+    from .report.registry import paper_tables, resolve
+    return {a.name: (resolve(a.builder), resolve(a.display), tuple(x for x in a.inputs if x != "replay"),
+                     a.latex_caption) for a in paper_tables()}
+
+
+#: name -> (builder, display, needs, caption): a view of :mod:`ectlab.report.registry`
+TABLES = _tables()
 
 
 def make_table(name: str, *, outputs: Mapping[str, str], records: Sequence = (), labels: Sequence = (),
@@ -876,7 +834,8 @@ def make_table(name: str, *, outputs: Mapping[str, str], records: Sequence = (),
         args.append(read_records(records, TABLE_COLUMNS))
     if "labels" in needs:
         args.append(read_labels(labels) if labels else None)
-    kw = {k: params[k] for k in _PARAMS[name] if k in params and params[k] is not None}
+    from .report.registry import artifact
+    kw = {k: params[k] for k in artifact(name).params if k in params and params[k] is not None}
     tidy = builder(*args, **kw)
     level = f"{100 * (1 - float(params.get('alpha') or 0.05)):g}%"
     write_table(tidy, display(tidy), outputs["csv"], outputs["md"], outputs["tex"],

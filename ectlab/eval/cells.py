@@ -52,6 +52,7 @@ import h5py
 import numpy as np
 
 from .. import __version__
+from ..io import EpisodeFileError, as_str, episode_names, open_episode_file  # noqa: F401 (re-exported)
 from ..seeding import derive_seed
 from ..sim import assets
 from ..sim.env import ManipulationEnv
@@ -100,10 +101,6 @@ MAX_RETRIES = 8
 
 class CellError(RuntimeError):
     """A cell cannot be applied to this base scene (the caller redraws the scene)."""
-
-
-class EpisodeFileError(RuntimeError):
-    """An episode file is missing or not in the expected layout (the message names the path)."""
 
 
 # ----------------------------------------------------------------------------- episode
@@ -249,12 +246,15 @@ def invalid_reason(scene: Scene, goals=()) -> str | None:
     return None
 
 
-def _with_pos(scene: Scene, moves: dict[str, tuple[float, float]]) -> Scene:
+def with_pos(scene: Scene, moves: dict[str, tuple[float, float]]) -> Scene:
     fx = tuple(replace(f, pos=tuple(float(v) for v in moves[f.name])) if f.name in moves else f
                for f in scene.fixtures)
     ob = tuple(replace(o, pos=tuple(float(v) for v in moves[o.name])) if o.name in moves else o
                for o in scene.objects)
     return Scene(fx, ob, scene.environment)
+
+
+_with_pos = with_pos        # the old private name
 
 
 def _pos(scene: Scene, name: str) -> tuple[float, float]:
@@ -434,7 +434,7 @@ def _relocate(scene: Scene, fixed: set[str], goals, rng, tries: int = 300) -> tu
             return None
         for _ in range(tries):
             p = (float(rng.uniform(-0.25, 0.22)), float(rng.uniform(-0.28, 0.28)))
-            cand = _with_pos(scene, {name: p})
+            cand = with_pos(scene, {name: p})
             r = invalid_reason(cand, goals)
             if r is None or name not in r:
                 scene = cand
@@ -513,7 +513,7 @@ def apply_swap(spec, base, rng) -> Perturbed:
         for t, a, b in cands:
             if t != tier:
                 continue
-            scene = _with_pos(base, {a: _pos(base, b), b: _pos(base, a)})
+            scene = with_pos(base, {a: _pos(base, b), b: _pos(base, a)})
             goals, why = evaluate(scene)
             if goals is not None:
                 valid.append((a, b, scene, goals))
@@ -524,7 +524,7 @@ def apply_swap(spec, base, rng) -> Perturbed:
     # fallback: fixture exchanges with the colliding objects moved out of the way
     order = [c for c in cands if c[0] == 1] + [c for c in cands if c[0] == 0]
     for t, a, b in order:
-        scene = _with_pos(base, {a: _pos(base, b), b: _pos(base, a)})
+        scene = with_pos(base, {a: _pos(base, b), b: _pos(base, a)})
         fixed = {a, b}
         goals, why = _swap_goals(spec, scene)
         if why:
@@ -799,31 +799,14 @@ def _goal_tuple(x) -> tuple:
     return tuple(tuple(g) for g in x)
 
 
-def open_episode_file(path: str | os.PathLike) -> h5py.File:
-    """Open a :func:`save_episodes` file read-only; a missing, corrupt or foreign file raises
-    EpisodeFileError naming it."""
-    path = Path(path)
-    if not path.exists():
-        raise EpisodeFileError(f"episode file not found: {path}")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as e:
-        raise EpisodeFileError(f"episode file is corrupt or not HDF5: {path} ({e})") from e
-    if f.attrs.get("kind") != "ectlab_eval_episodes" or "episodes" not in f:
-        f.close()
-        raise EpisodeFileError(f"not an ectlab episode file: {path}")
-    return f
-
-
 def load_episodes(path: str | os.PathLike) -> list[Episode]:
     """Read :func:`save_episodes`' file; a missing or malformed file raises EpisodeFileError."""
     with open_episode_file(path) as f:
         out = []
-        for name in sorted(f["episodes"].keys()):
+        for name in episode_names(f):
             g = f["episodes"][name]
             a = {k: g.attrs[k] for k in _SCALARS}
-            def s(v):
-                return v.decode() if isinstance(v, bytes) else str(v)
+            s = as_str
             out.append(Episode(
                 suite=s(a["suite"]), task=s(a["task"]), cell=s(a["cell"]), episode=int(a["episode"]),
                 counterfactual=bool(a["counterfactual"]), instruction=s(a["instruction"]),
@@ -848,7 +831,7 @@ def write_cell_file(out_dir: str | os.PathLike, suite: str, cell: str, n: int, s
     return save_episodes(episode_file(out_dir, suite, cell), eps)
 
 
-__all__ = ["CELLS", "CELL_INFO", "Cell", "Episode", "CellError", "EpisodeFileError", "SUITES",
+__all__ = ["with_pos", "CELLS", "CELL_INFO", "Cell", "Episode", "CellError", "EpisodeFileError", "SUITES",
            "make_episodes", "make_suite_cell", "save_episodes", "load_episodes", "write_cell_file",
            "episode_file", "delivered_instruction", "perturb", "task_options", "swap_candidates",
            "invalid_reason", "named_colour_types", "NUISANCE_CELLS", "COUNTERFACTUAL_CELLS", "PROTOCOLS"]

@@ -43,7 +43,7 @@ from typing import Sequence
 import numpy as np
 
 from ..seeding import derive_seed
-from .cells import Episode, _with_pos, base_scene, initial_state, invalid_reason
+from .cells import Episode, with_pos, base_scene, initial_state, invalid_reason
 from ..tasks.suites import get_task
 
 RESAMPLE_LEN = 50
@@ -159,12 +159,11 @@ def record_trajectory(record, drop_settle: bool = True) -> Trajectory:
 def demo_trajectories(path: str | os.PathLike, every: int = 5, max_demos: int | None = None):
     """[(task, Trajectory)] of a demo file, sampled every ``every`` steps (objects from the
     stored simulator states)."""
-    from ..demos import demo_names, load_scene, open_demo_file
+    from ..io import as_str, demo_names, load_scene, open_demo_file
     from ..sim.env import ManipulationEnv
     out = []
     with open_demo_file(path) as f:
-        task = f.attrs["task"]
-        task = task.decode() if isinstance(task, bytes) else str(task)
+        task = as_str(f.attrs["task"])
         names = demo_names(f)[:max_demos] if max_demos else demo_names(f)
         adr = None
         for name in names:
@@ -360,10 +359,10 @@ def make_stress_episodes(task: str, n: int, seed: int, suite: str = "object", sh
         chosen = None
         for d in rng.permutation(others):
             d = str(d)
-            swapped = _with_pos(base, {named: base.object(d).pos, d: slot})
+            swapped = with_pos(base, {named: base.object(d).pos, d: slot})
             for ang in rng.permutation(16) * (2 * np.pi / 16):
                 off = (shift * float(np.cos(ang)), shift * float(np.sin(ang)))
-                scene = _with_pos(swapped, {d: (slot[0] + off[0], slot[1] + off[1])})
+                scene = with_pos(swapped, {d: (slot[0] + off[0], slot[1] + off[1])})
                 if invalid_reason(scene, spec.goals) is None:
                     chosen = (d, off, scene)
                     break
@@ -426,6 +425,28 @@ THREEWAY = {"correct": "follows_change", "near_correct": "follows_change", "sour
 THREEWAY_LABELS = ("follows_change", "retrieval_like", "collapse")
 SLOT_TOL = 0.06      # m: an object (fixture) occupies a slot if it is the nearest one and within this
 PUSH_MIN = 0.03      # m of planar displacement of an ungrasped object that counts as pushing it
+
+
+def label_share_rows(df, keys, column: str = "coarse_label", labels=COARSE_LABELS, name: str = "label",
+                     combined=None, alpha: float = 0.05) -> list[dict]:
+    """The one computation of label shares: per group of ``keys`` (first-appearance order)
+    and label of ``labels`` (then each of ``combined``: {label: (labels it sums)}), the count
+    ``k`` of rows whose ``column`` is that label, the group size ``n`` and the share with its
+    two-sided ``1 - alpha`` Wilson interval (``share``, ``lo``, ``hi``, unrounded).  Rows are
+    dicts ``{**keys, name: label, "k", "n", "share", "lo", "hi"}``."""
+    from ..stats import wilson
+    keys = list(keys)
+    rows = []
+    for k, g in df.groupby(keys, sort=False):
+        n = len(g)
+        counts = {lab: int((g[column] == lab).sum()) for lab in labels}
+        for lab, parts in (combined or {}).items():
+            counts[lab] = sum(counts[p] for p in parts)
+        for lab, c in counts.items():
+            p, lo, hi = wilson(c, n, alpha)
+            rows.append({**dict(zip(keys, k if isinstance(k, tuple) else (k,))), name: lab, "k": c, "n": n,
+                         "share": p, "lo": lo, "hi": hi})
+    return rows
 
 
 @dataclass(frozen=True)

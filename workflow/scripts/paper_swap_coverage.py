@@ -1,9 +1,8 @@
 """Snakemake script for rule `paper_table_swap_coverage`."""
 
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.paper_tables import make_swap_coverage  # noqa: E402
 
@@ -11,5 +10,5 @@ inp, out, p = snakemake.input, snakemake.output, snakemake.params
 df = make_swap_coverage(outputs={"csv": out.csv, "md": out.md, "tex": out.tex}, episode_files=list(inp.episodes),
                         demo_files=list(inp.demos), counterpart_files=list(inp.counterparts),
                         subsets=inp.subsets, pair_index=inp.pair_index, scale=p.scale, id_quantile=p.id_quantile,
-                        distances_csv=out.distances)
+                        distances_csv=out.distances_csv)
 print(df.to_string(index=False))
