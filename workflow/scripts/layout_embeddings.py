@@ -1,11 +1,8 @@
 """Snakemake script for rule `layout_embeddings`."""
 
-import os
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-os.environ["OMP_NUM_THREADS"] = str(snakemake.threads)
-sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.layout_study.pipeline import layout_embeddings  # noqa: E402
 

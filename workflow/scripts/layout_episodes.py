@@ -1,11 +1,8 @@
 """Snakemake script for rule `layout_episodes`: stored episodes of one layout-study cell."""
 
-import os
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-os.environ["OMP_NUM_THREADS"] = str(snakemake.threads)
-sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.eval.cells import save_episodes  # noqa: E402
 from ectlab.layout_study.cells import make_layout_episodes  # noqa: E402

@@ -1,15 +1,8 @@
 """Snakemake script for rule `layout_evaluate`: one layout-study model on its cells."""
 
-import os
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-os.environ["OMP_NUM_THREADS"] = str(snakemake.threads)
-log = open(snakemake.log[0], "w", buffering=1)
-os.dup2(log.fileno(), 1)
-os.dup2(log.fileno(), 2)
-sys.stdout = sys.stderr = log
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.layout_study.pipeline import evaluate_layout_model  # noqa: E402
 

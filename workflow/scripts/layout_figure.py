@@ -1,9 +1,8 @@
 """Snakemake script for rule `layout_figure`: training layouts and cells, top-down."""
 
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.eval.cells import load_episodes  # noqa: E402
 from ectlab.layout_study.tables import layout_figure  # noqa: E402

@@ -1,9 +1,8 @@
 """Snakemake script for rule `layout_natural_pairs`: natural pairs among one selection."""
 
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.layout_study.pipeline import write_layout_natural_pairs  # noqa: E402
 

@@ -1,21 +1,11 @@
 """Snakemake script for rule `mech_patching`: one diagnosis model."""
 
-import os
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-os.environ["OMP_NUM_THREADS"] = str(snakemake.threads)
-log = open(snakemake.log[0], "w", buffering=1)
-os.dup2(log.fileno(), 1)
-os.dup2(log.fileno(), 2)
-sys.stdout = sys.stderr = log
-
-import torch  # noqa: E402
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.mech.pipeline import patching_job  # noqa: E402
 
-torch.set_num_threads(snakemake.threads)
 p = snakemake.params
 i = snakemake.input
 print(patching_job(policy_path=i.policy, records_path=i.records, labels_path=i.labels,

@@ -1,10 +1,9 @@
 """Snakemake script for rules `mech_readout_table`, `mech_patching_table`,
 `mech_injection_table` and `mech_readout_figure` (``params.what`` says which)."""
 
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.mech import pipeline as mp  # noqa: E402
 

@@ -1,16 +1,9 @@
 """Snakemake script for rule `mech_train`: one diagnosis model (Standard, 100% data, every
 task of the diagnosis suite; no counterparts, so no pair index)."""
 
-import os
-import sys
+from ectlab.job import job
 
-snakemake = globals()["snakemake"]  # injected by Snakemake's `script:` directive
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")   # before torch loads (shared cores)
-os.environ["OMP_NUM_THREADS"] = str(snakemake.threads)
-log = open(snakemake.log[0], "w", buffering=1)
-os.dup2(log.fileno(), 1)
-os.dup2(log.fileno(), 2)
-sys.stdout = sys.stderr = log
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
 from ectlab.training.pipeline import train_grid_job  # noqa: E402
 
