@@ -20,7 +20,8 @@ from typing import Callable
 __all__ = ["Artifact", "ARTIFACTS", "STAGES", "artifact", "paper_tables", "paper_figures", "resolve"]
 
 #: stage number -> the report's subcategory
-STAGES = {1: "1 Demonstrations", 2: "2 Counterparts", 3: "3 Training", 4: "4 Evaluation", 5: "5 Paper"}
+STAGES = {1: "1 Demonstrations", 2: "2 Counterparts", 3: "3 Training", 4: "4 Evaluation", 5: "5 Paper",
+          6: "6 Mechanistic diagnostics", 7: "7 Layout study"}
 TABLE_EXTS = ("csv", "md", "tex")
 FIGURE_EXTS = ("png", "pdf")
 
@@ -138,6 +139,17 @@ _LIST = [
     _paper_figure("trajectory_envelope", "trajectory_envelope_figure", ("records", "labels", "demos", "subsets"),
                   ("main_scale",)),
     _paper_figure("label_composition", "label_composition_figure", ("labels",), ("alpha",)),
+    # ---- stage 6: mechanistic diagnostics (target `mech`, not part of `all`)
+    _table("mech_readout", 6, "mech_readout_table", "ectlab.mech.pipeline:readout_table_from", TABLE_EXTS),
+    _figure("mech_kv_executed_task", 6, "mech_readout_figure", "ectlab.mech.pipeline:readout_figure_from",
+            exts=FIGURE_EXTS),
+    _table("mech_patching", 6, "mech_patching_table", "ectlab.mech.pipeline:patching_tables_from", TABLE_EXTS),
+    _table("mech_specificity", 6, "mech_patching_table", "ectlab.mech.pipeline:patching_tables_from", TABLE_EXTS),
+    _table("mech_injection", 6, "mech_injection_table", "ectlab.mech.pipeline:injection_table_from", TABLE_EXTS),
+    # ---- stage 7: the fixed-budget layout study (target `layout_study`, not part of `all`)
+    _table("layout_study", 7, "layout_table", "ectlab.layout_study.tables:write_layout_table", TABLE_EXTS),
+    _figure("layout_study_figure", 7, "layout_figure", "ectlab.layout_study.tables:layout_figure",
+            file="layout_study"),
 ]
 
 #: name -> Artifact, in stage order

@@ -1,7 +1,7 @@
 # The fixed-budget layout study (the paper's UR5e analog, Sec. 5.3 / App. H.1) and the
 # CALVIN analog on its multi-layout data (ectlab.layout_study).  Target: layout_study
-# (not part of `all`).  Everything lives under results/layout_study/ plus the table
-# results/tables/layout_study.{csv,md,tex} and results/figures/layout_study.png.
+# (not part of `all`).  Everything lives under results/layout_study/ plus the registered
+# table `layout_study` and figure `layout_study_figure` (ectlab.report.registry).
 
 from ectlab.layout_study.budgets import MODELS as LAYOUT_MODELS
 from ectlab.layout_study.budgets import demos_needed as _layout_demos_needed
@@ -302,9 +302,7 @@ rule layout_table:
         records=[f"{LS_ROOT}/eval/{m}/seed{s}.parquet" for m, s in layout_models()],
         policies=[f"{layout_model_dir(m, s)}/policy.pt" for m, s in layout_models()],
     output:
-        csv="results/tables/layout_study.csv",
-        md="results/tables/layout_study.md",
-        tex="results/tables/layout_study.tex",
+        **outputs("layout_study"),
     log:
         "results/logs/layout_study/table.log",
     params:
@@ -319,7 +317,7 @@ rule layout_figure:
     input:
         [layout_episode_path(c) for c in LAYOUT_CELLS],
     output:
-        "results/figures/layout_study.png",
+        **outputs("layout_study_figure"),
     log:
         "results/logs/layout_study/figure.log",
     params:

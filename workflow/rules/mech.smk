@@ -279,10 +279,7 @@ rule mech_readout_table:
     input:
         [f"results/mech/readout/{a}.parquet" for a in MECH_ARCHS],
     output:
-        csv=report("results/tables/mech_readout.csv", caption="../report/mech_readout.rst", category="Mechanistic",
-                   labels={"table": "mech_readout"}),
-        md="results/tables/mech_readout.md",
-        tex="results/tables/mech_readout.tex",
+        **outputs("mech_readout"),
     log:
         "results/logs/mech/readout_table.log",
     params:
@@ -298,9 +295,7 @@ rule mech_readout_figure:
     input:
         [f"results/mech/readout/{a}.parquet" for a in MECH_ARCHS],
     output:
-        png=report("results/figures/mech_kv_executed_task.png", caption="../report/mech_kv_executed_task.rst",
-                   category="Mechanistic", labels={"figure": "mech_kv_executed_task"}),
-        pdf="results/figures/mech_kv_executed_task.pdf",
+        **outputs("mech_kv_executed_task"),
     log:
         "results/logs/mech/readout_figure.log",
     resources:
@@ -317,14 +312,8 @@ rule mech_patching_table:
     input:
         [f"results/mech/patching/{a}.parquet" for a in MECH_ARCHS],
     output:
-        csv=report("results/tables/mech_patching.csv", caption="../report/mech_patching.rst", category="Mechanistic",
-                   labels={"table": "mech_patching"}),
-        md="results/tables/mech_patching.md",
-        tex="results/tables/mech_patching.tex",
-        spec_csv=report("results/tables/mech_specificity.csv", caption="../report/mech_specificity.rst",
-                        category="Mechanistic", labels={"table": "mech_specificity"}),
-        spec_md="results/tables/mech_specificity.md",
-        spec_tex="results/tables/mech_specificity.tex",
+        **outputs("mech_patching"),
+        **outputs("mech_specificity", prefix="spec_"),
     log:
         "results/logs/mech/patching_table.log",
     params:
@@ -342,10 +331,7 @@ rule mech_injection_table:
     input:
         [f"results/mech/injection/{a}.parquet" for a in MECH_ARCHS],
     output:
-        csv=report("results/tables/mech_injection.csv", caption="../report/mech_injection.rst",
-                   category="Mechanistic", labels={"table": "mech_injection"}),
-        md="results/tables/mech_injection.md",
-        tex="results/tables/mech_injection.tex",
+        **outputs("mech_injection"),
     log:
         "results/logs/mech/injection_table.log",
     params:
