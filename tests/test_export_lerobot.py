@@ -404,3 +404,42 @@ def test_bad_links_and_options_are_refused(sources, tmp_path):
     with pytest.raises(lr.ExportError, match="refusing to replace .*keep.txt"):
         lr.export_lerobot(demos, busy)
     assert (busy / "keep.txt").read_text() == "mine"
+
+
+LEROBOT_PYTHON = os.environ.get("ECTLAB_LEROBOT_PYTHON")
+
+
+@pytest.mark.skipif(not LEROBOT_PYTHON, reason="set ECTLAB_LEROBOT_PYTHON to a Python with lerobot installed")
+def test_lerobot_itself_loads_the_export_frame_for_frame(exported, sources, tmp_path):
+    """LeRobot's own LeRobotDataset (run in its own environment) reads every episode of the
+    export: state and action equal the source HDF5 exactly, decoded frames within the
+    codec tolerance, the task is the instruction, a DataLoader batches it and an action
+    chunk comes back through delta_timestamps."""
+    import subprocess
+    out, _ = exported
+    dump = tmp_path / "lerobot.npz"
+    script = Path(lr.__file__).with_name("lerobot_load.py")
+    # -P: do not put the script's folder on sys.path (its lerobot.py would shadow the package)
+    res = subprocess.run([LEROBOT_PYTHON, "-P", str(script), str(out), str(dump)], capture_output=True, text=True,
+                         timeout=900, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    assert res.returncode == 0, res.stderr[-3000:]
+    z = np.load(dump)
+    meta = json.loads(str(z["meta"]))
+    info, eps, data, tasks = _load(out)
+    assert meta["version"] == "v3.0" and meta["num_episodes"] == len(eps) and meta["num_frames"] == len(data)
+    assert meta["batch"]["action"] == [4, 7] and z["chunk0"].shape == (16, 7)
+    for _, row in eps.iterrows():
+        ep = int(row["episode_index"])
+        path, demo = _source(row, sources)
+        with h5py.File(path, "r") as f:
+            g = f["data"][demo]
+            obs = g["obs"]
+            state = np.concatenate([obs[k][()] for k in ("ee_pos", "ee_quat", "gripper_qpos", "joint_pos")], axis=1)
+            np.testing.assert_array_equal(z[f"ep{ep}_action"], g["actions"][()].astype(np.float32))
+            np.testing.assert_array_equal(z[f"ep{ep}_state"], state.astype(np.float32))
+            for cam, key in (("observation.images.agentview", "agentview_rgb"),
+                             ("observation.images.wrist", "eye_in_hand_rgb")):
+                dec, src = z[f"ep{ep}_{cam}"].astype(float), obs[key][()].astype(float)
+                assert dec.shape == src.shape
+                assert np.abs(dec - src).mean() < VIDEO_MAE_BOUND, (ep, cam)
+        assert meta["tasks"][str(ep)] == row["tasks"][0]
