@@ -26,6 +26,7 @@ def _run(cwd, *args, timeout=1800, env_extra=None):
 
 
 def _copy_workflow(d: Path) -> Path:
+    d.mkdir(parents=True, exist_ok=True)
     shutil.copy(REPO / "Snakefile", d / "Snakefile")
     for sub in ("workflow", "config", "profiles"):
         shutil.copytree(REPO / sub, d / sub)
