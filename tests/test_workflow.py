@@ -156,3 +156,21 @@ def test_mech_target_is_separate_from_all():
     res = snakemake("-n", "all", "--configfile", "config/smoke.yaml")
     assert res.returncode == 0, res.stderr
     assert not re.search(r"^rule mech", res.stdout + res.stderr, re.M)
+
+
+def test_every_script_directive_is_a_plain_string():
+    """Snakemake evaluates a `script:` path when the job runs, not when the rule is defined:
+    an f-string or expression there (e.g. a loop variable) would make every rule of a loop
+    run the last iteration's script.  Every `script:` must be one plain string literal."""
+    import re
+    bad = []
+    for smk in sorted((REPO / "workflow" / "rules").glob("*.smk")):
+        lines = smk.read_text().splitlines()
+        for i, line in enumerate(lines):
+            if line.strip() == "script:":
+                arg = lines[i + 1].strip()
+                if not re.fullmatch(r'"\.\./scripts/[\w.]+\.py"', arg):
+                    bad.append(f"{smk.name}:{i + 2}: {arg}")
+            elif re.match(r"\s*script:\s*\S", line):
+                bad.append(f"{smk.name}:{i + 1}: {line.strip()}")
+    assert not bad, bad

@@ -200,41 +200,74 @@ rule mech_labels:
         "../scripts/label_rollouts.py"
 
 
-for _analysis in ("readout", "patching"):
+# Two explicit rules, not a loop: Snakemake evaluates `script:` when the job runs, so a
+# loop variable in it would name the last iteration's script for every rule.
+rule mech_readout:
+    """Scene-matched readout of the executed task, one diagnosis model."""
+    input:
+        policy=f"{mech_model_dir('{arch}')}/policy.pt",
+        records="results/mech/eval/{arch}.parquet",
+        labels="results/mech/labels/{arch}.parquet",
+        episodes=[mech_episode_path(c) for c in MECH_CELLS],
+        demos=mech_demo_paths,
+        embeddings="results/mech/language/embeddings.npz",
+    output:
+        "results/mech/readout/{arch}.parquet",
+    log:
+        "results/logs/mech/readout_{arch}.log",
+    benchmark:
+        "results/benchmarks/mech/readout_{arch}.tsv"
+    wildcard_constraints:
+        arch="prefix|cross",
+    threads: 1
+    resources:
+        mem_mb=EVAL["mem_mb"],
+        runtime=60,
+    params:
+        code=code("mech_readout.py"),
+        suite=MECH_SUITE,
+        tasks=MECH_TASKS,
+        min_queries=MECH["min_queries"],
+        max_per_task=config["training"]["demos_per_task"],
+        settle_steps=EVAL["settle_steps"],
+        seed=config["seed"],
+        model_info=mech_model_info,
+    script:
+        "../scripts/mech_readout.py"
 
-    rule:
-        name:
-            f"mech_{_analysis}"
-        input:
-            policy=f"{mech_model_dir('{arch}')}/policy.pt",
-            records="results/mech/eval/{arch}.parquet",
-            labels="results/mech/labels/{arch}.parquet",
-            episodes=[mech_episode_path(c) for c in MECH_CELLS],
-            demos=mech_demo_paths,
-            embeddings="results/mech/language/embeddings.npz",
-        output:
-            f"results/mech/{_analysis}/{{arch}}.parquet",
-        log:
-            f"results/logs/mech/{_analysis}_{{arch}}.log",
-        benchmark:
-            f"results/benchmarks/mech/{_analysis}_{{arch}}.tsv"
-        wildcard_constraints:
-            arch="prefix|cross",
-        threads: 1
-        resources:
-            mem_mb=EVAL["mem_mb"],
-            runtime=60,
-        params:
-            code=code(f"mech_{_analysis}.py"),
-            suite=MECH_SUITE,
-            tasks=MECH_TASKS,
-            min_queries=MECH["min_queries"],
-            max_per_task=config["training"]["demos_per_task"],
-            settle_steps=EVAL["settle_steps"],
-            seed=config["seed"],
-            model_info=mech_model_info,
-        script:
-            f"../scripts/mech_{_analysis}.py"
+
+rule mech_patching:
+    """Single-call patching toward each candidate's cache, one diagnosis model."""
+    input:
+        policy=f"{mech_model_dir('{arch}')}/policy.pt",
+        records="results/mech/eval/{arch}.parquet",
+        labels="results/mech/labels/{arch}.parquet",
+        episodes=[mech_episode_path(c) for c in MECH_CELLS],
+        demos=mech_demo_paths,
+        embeddings="results/mech/language/embeddings.npz",
+    output:
+        "results/mech/patching/{arch}.parquet",
+    log:
+        "results/logs/mech/patching_{arch}.log",
+    benchmark:
+        "results/benchmarks/mech/patching_{arch}.tsv"
+    wildcard_constraints:
+        arch="prefix|cross",
+    threads: 1
+    resources:
+        mem_mb=EVAL["mem_mb"],
+        runtime=60,
+    params:
+        code=code("mech_patching.py"),
+        suite=MECH_SUITE,
+        tasks=MECH_TASKS,
+        min_queries=MECH["min_queries"],
+        max_per_task=config["training"]["demos_per_task"],
+        settle_steps=EVAL["settle_steps"],
+        seed=config["seed"],
+        model_info=mech_model_info,
+    script:
+        "../scripts/mech_patching.py"
 
 
 rule mech_injection:
