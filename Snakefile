@@ -42,7 +42,7 @@ include: "workflow/rules/eval.smk"
 include: "workflow/rules/report.smk"
 include: "workflow/rules/export.smk"
 include: "workflow/rules/mech.smk"    # target `mech` (not part of `all`)
-include: "workflow/rules/layout.smk"
+include: "workflow/rules/layout.smk"  # target `layout_study` (part of `all` unless layout_study.in_all is false)
 
 
 rule all:
@@ -74,4 +74,5 @@ rule all:
         paper_table_paths(),
         paper_figure_paths(),
         "results/tables/provenance.json",
+        rules.layout_study.input if config["layout_study"]["in_all"] else [],
     default_target: True

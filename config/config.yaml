@@ -129,8 +129,9 @@ mech:                    # mechanistic diagnostics (paper Sec. 4, App. D); targe
   injection_rollouts: 4  # rollouts per (source, target) pair and condition of the persistent injection
 
 layout_study:            # the fixed-budget layout study (paper Sec. 5.3, App. H.1: the UR5e analog) and the
-                         # CALVIN analog on its multi-layout data (ectlab.layout_study); target `layout_study`,
-                         # not part of `all` (about 50 CPU-minutes at these sizes, see README)
+                         # CALVIN analog on its multi-layout data (ectlab.layout_study); target `layout_study`
+                         # (about 60 CPU-minutes at these sizes, one seed: see README)
+  in_all: true           # build it as part of `all` (false: only `snakemake layout_study` builds it)
   budget: 64             # B: demonstrations per main model (multiple of 16: 4 objects x 4 layouts). Standard:
                          # B/4 per object in the original layout; ECT: B/16 per object in each of the 4 layouts
   seeds: [0]             # training seeds of every model (one job per model and seed; the paper: one model per row)

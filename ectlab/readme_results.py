@@ -28,7 +28,8 @@ FIGURE_DST = "docs/cell_success.png"
 STAGES = {"demos": "demonstrations", "counterparts": "counterparts", "train": "training",
           "eval": "evaluation rollouts", "eval_episodes": "stored episodes", "oracle": "oracle check",
           "labels": "behaviour labels", "embed_instructions": "language embeddings",
-          "stress": "stress-probe rollouts", "probes": "targeted-probe rollouts"}
+          "stress": "stress-probe rollouts", "probes": "targeted-probe rollouts",
+          "layout_study": "layout study (demos, counterparts, training, rollouts)"}
 
 
 class ResultsMissing(FileNotFoundError):

@@ -96,6 +96,15 @@ def test_every_output_exists(smoke_run):
     pairs = pd.read_csv(r / "counterparts/pair_index.csv")
     with h5py.File(r / "counterparts/spatial/spatial_00.hdf5", "r") as f:
         assert len(f["data"]) == len(pairs[pairs.task == "spatial_00"])
+    # the fixed-budget layout study and the CALVIN analog are part of `all`
+    for p in ["tables/layout_study.csv", "tables/layout_study.md", "tables/layout_study.tex",
+              "figures/layout_study.png", "layout_study/oracle.csv"]:
+        assert (r / p).is_file(), p
+    ls_models = sorted(p.parent.parent.name for p in (r / "layout_study/models").rglob("policy.pt"))
+    from ectlab.layout_study.budgets import model_names
+    assert ls_models == sorted(model_names(True, True))
+    ls_table = pd.read_csv(r / "tables/layout_study.csv")
+    assert len(ls_table) > 0
 
 
 def test_second_dry_run_has_nothing_to_do(smoke_run):

@@ -18,6 +18,14 @@ def _results(tmp_path: Path) -> Path:
     return res
 
 
+def test_layout_study_jobs_are_one_stage(tmp_path):
+    bench = tmp_path / "benchmarks"
+    for sub, s in (("train", 100.0), ("eval", 20.0)):
+        (bench / "layout_study" / sub).mkdir(parents=True)
+        (bench / "layout_study" / sub / "m.tsv").write_text(f"s\th:m:s\n{s}\t0:01:00\n")
+    assert stage_seconds(bench) == {"layout study (demos, counterparts, training, rollouts)": (2, 120.0)}
+
+
 def test_section_has_tables_and_stage_times(tmp_path):
     res = _results(tmp_path)
     assert stage_seconds(res / "benchmarks") == {"training": (2, 180.0), "language embeddings": (1, 30.0)}

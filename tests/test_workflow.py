@@ -158,6 +158,29 @@ def test_mech_target_is_separate_from_all():
     assert not re.search(r"^rule mech", res.stdout + res.stderr, re.M)
 
 
+def test_layout_study_is_part_of_all_unless_switched_off(tmp_path):
+    """`all` plans the layout study's every model (table, figure, oracle check);
+    layout_study.in_all = false leaves it to its own target."""
+    res = snakemake("-n", "all", "--configfile", "config/smoke.yaml")
+    out = res.stdout + res.stderr
+    assert res.returncode == 0, out
+    counts = job_counts(out)
+    from ectlab.layout_study.budgets import model_names
+    assert counts["layout_train"] == counts["layout_evaluate"] == len(model_names(True, True)) == 8
+    assert counts["layout_table"] == counts["layout_figure"] == counts["layout_oracle"] == 1
+    smoke = yaml.safe_load((REPO / "config" / "smoke.yaml").read_text())
+    smoke["layout_study"]["in_all"] = False
+    off = tmp_path / "off.yaml"
+    off.write_text(yaml.safe_dump(smoke))
+    res = snakemake("-n", "all", "--configfile", str(off))
+    out = res.stdout + res.stderr
+    assert res.returncode == 0, out
+    assert not re.search(r"^rule layout_", out, re.M)
+    res = snakemake("-n", "layout_study", "--configfile", str(off))
+    assert res.returncode == 0, res.stderr
+    assert job_counts(res.stdout + res.stderr)["layout_table"] == 1
+
+
 def test_every_script_directive_is_a_plain_string():
     """Snakemake evaluates a `script:` path when the job runs, not when the rule is defined:
     an f-string or expression there (e.g. a loop variable) would make every rule of a loop

@@ -146,7 +146,7 @@ _LIST = [
     _table("mech_patching", 6, "mech_patching_table", "ectlab.mech.pipeline:patching_tables_from", TABLE_EXTS),
     _table("mech_specificity", 6, "mech_patching_table", "ectlab.mech.pipeline:patching_tables_from", TABLE_EXTS),
     _table("mech_injection", 6, "mech_injection_table", "ectlab.mech.pipeline:injection_table_from", TABLE_EXTS),
-    # ---- stage 7: the fixed-budget layout study (target `layout_study`, not part of `all`)
+    # ---- stage 7: the fixed-budget layout study (target `layout_study`, in `all` by default)
     _table("layout_study", 7, "layout_table", "ectlab.layout_study.tables:write_layout_table", TABLE_EXTS),
     _figure("layout_study_figure", 7, "layout_figure", "ectlab.layout_study.tables:layout_figure",
             file="layout_study"),

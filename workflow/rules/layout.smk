@@ -1,6 +1,6 @@
 # The fixed-budget layout study (the paper's UR5e analog, Sec. 5.3 / App. H.1) and the
 # CALVIN analog on its multi-layout data (ectlab.layout_study).  Target: layout_study
-# (not part of `all`).  Everything lives under results/layout_study/ plus the registered
+# (part of `all` unless layout_study.in_all is false).  Everything lives under results/layout_study/ plus the registered
 # table `layout_study` and figure `layout_study_figure` (ectlab.report.registry).
 
 from ectlab.layout_study.budgets import MODELS as LAYOUT_MODELS
