@@ -8,6 +8,7 @@ import h5py
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 
 from ectlab.eval.cells import invalid_reason, load_episodes, save_episodes
 from ectlab.eval.oracle import run_oracle
@@ -300,3 +301,64 @@ def test_dry_run_layout_study_target(tmp_path):
     c = _dry_run("layout_study", "--configfile", "config/smoke.yaml", str(tmp_path / "c.yaml"))
     assert c["layout_train"] == 8 and "layout_counterparts" not in c and c["layout_natural_pairs"] == 1
     assert not any(k.startswith("layout") for k in _dry_run("all", "--configfile", "config/smoke.yaml"))
+
+
+# ----------------------------------------------------------------------------- offline layout probe
+def _probe_dataset(demo_files):
+    from ectlab.training.dataset import DemoDataset
+    rng = np.random.default_rng(0)
+    emb = {f"pick up the {o} and put it in the basket": rng.normal(size=384).astype(np.float32)
+           for o in ("can", "cube")}
+    files = sorted(demo_files.values())
+    return DemoDataset(files, [["demo_0"]] * len(files), horizon=4, embeddings=emb), files
+
+
+class _FakePolicy:
+    """Returns an expert chunk at the batch row's own time step, of the demo its agent view
+    comes from (``by_view``: a policy that chooses its branch from the scene) or of its own
+    demo (otherwise: one that reads its branch from anything but the agent view)."""
+
+    def __init__(self, ds, by_view):
+        from types import SimpleNamespace
+        from ectlab.policy.config import CAMERA_KEYS
+        self.cfg = SimpleNamespace(horizon=4, action_dim=7)
+        self.ds, self.by_view, self.cams = ds, by_view, CAMERA_KEYS
+        b = ds.get_batch(np.arange(len(ds)))
+        self.chunks = b["actions"]
+        # every object is on the table in every task: the instruction is part of each key
+        self.row_of = {self._key(b[CAMERA_KEYS[1]][r], b["proprio"][r], b["lang_emb"][r]): r for r in range(len(ds))}
+        self.demo_of = {self._key(b[CAMERA_KEYS[0]][r], b["lang_emb"][r]): int(ds.example_demo[r])
+                        for r in range(len(ds))}
+        assert len(self.row_of) == len(ds)
+
+    @staticmethod
+    def _key(*xs):
+        return tuple(x.numpy().tobytes() for x in xs)
+
+    def sample_actions(self, batch, noise):
+        out = []
+        for view, wrist, prop, lang in zip(batch[self.cams[0]], batch[self.cams[1]], batch["proprio"],
+                                          batch["lang_emb"]):
+            row = self.row_of[self._key(wrist, prop, lang)]
+            if self.by_view:
+                row = self.ds.example_index(self.demo_of[self._key(view, lang)], int(self.ds.example_t[row]))
+            out.append(self.chunks[row])
+        return torch.stack(out)
+
+
+def test_layout_probe_tells_a_view_reader_from_a_shortcut(demo_files):
+    from ectlab.layout_study.probe import _view_partner, demo_layouts, layout_probe
+    ds, files = _probe_dataset(demo_files)
+    lay_of = demo_layouts(files)
+    layouts = [lay_of[d.file] for d in ds.demos]
+    assert sorted(set(layouts)) == sorted(F.LAYOUT_NAMES)
+    view = layout_probe(_FakePolicy(ds, True), ds, layouts)
+    short = layout_probe(_FakePolicy(ds, False), ds, layouts)
+    assert list(view.t) == [0, 16, 40] and (view.n == 8).all() and np.allclose(view.chance, 0.25)
+    assert (view.own_layout == 1.0).all() and (view.follows_view == 1.0).all()
+    assert (short.own_layout == 1.0).all() and (short.follows_view == 0.0).all()
+    # the view partner is always another layout, of the same rank
+    lay = ["a", "a", "b", "b", "c"]
+    assert [lay[j] for j in _view_partner(lay)] == ["b", "b", "c", "c", "a"]
+    with pytest.raises(ValueError, match="layout names"):
+        layout_probe(_FakePolicy(ds, True), ds, layouts[:-1])
