@@ -4,7 +4,7 @@ from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.instructions import all_instructions  # noqa: E402
+from ectlab.embedding_texts import all_instructions  # noqa: E402
 from ectlab.language import save_embeddings  # noqa: E402
 
 p = snakemake.params

@@ -1,12 +1,15 @@
-"""Every instruction string a stage delivers to a policy, for the frozen-LM embedding rule."""
+"""The texts the frozen language model embeds: every instruction string a stage delivers to
+a policy (the configured tasks' training instructions and the stored evaluation episodes'
+delivered texts), for the ``embed_instructions`` rule."""
 from __future__ import annotations
 
 from .tasks.suites import load_suite
 
 
-def training_instructions(suites, tasks_per_suite) -> list[str]:
-    """Instructions of the demonstrations (and so of their counterparts);
-    ``tasks_per_suite`` is one count for every suite or a {suite: count} mapping."""
+def configured_training_instructions(suites, tasks_per_suite) -> list[str]:
+    """Training instructions of the configured tasks (the first ``tasks_per_suite`` of each
+    suite), those of the demonstrations and so of their counterparts; ``tasks_per_suite``
+    is one count for every suite or a {suite: count} mapping."""
     n = (lambda s: int(tasks_per_suite[s])) if isinstance(tasks_per_suite, dict) else (lambda s: int(tasks_per_suite))
     return sorted({t.instruction for s in suites for t in load_suite(s)[:n(s)]})
 
@@ -14,7 +17,7 @@ def training_instructions(suites, tasks_per_suite) -> list[str]:
 def all_instructions(suites, tasks_per_suite, episode_files=()) -> list[str]:
     """Training instructions plus every text the stored evaluation episodes deliver
     (paraphrases of the ``sem`` cell, new instructions of the ``task`` cell)."""
-    texts = set(training_instructions(suites, tasks_per_suite))
+    texts = set(configured_training_instructions(suites, tasks_per_suite))
     if episode_files:
         from .eval.pipeline import delivered_texts
         texts |= set(delivered_texts(episode_files))
