@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from ectlab.eval import cells as C
-from ectlab.eval import instructions as lang
+from ectlab.eval import instruction_grammar as lang
 from ectlab.sim.env import ManipulationEnv
 from ectlab.tasks.suites import SUITES, all_tasks, get_task
 
@@ -97,7 +97,7 @@ def test_delivered_instruction_rule():
             assert r.instruction == r.source_instruction and r.cell_instruction == e.cell_instruction
             assert r.goals == e.goals
     sem = _ep("object", "object_00", "sem", n=4)
-    training = C.training_instructions()
+    training = C.all_task_instructions()
     assert all(e.instruction not in training for e in sem)
 
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from ectlab.eval import cells as C
-from ectlab.eval import instructions as lang
+from ectlab.eval import instruction_grammar as lang
 from ectlab.eval.oracle import ParseError, oracle_check, parse_instruction
 from ectlab.tasks.suites import all_tasks, get_task
 

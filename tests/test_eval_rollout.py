@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ectlab.eval import instructions as lang
+from ectlab.eval import instruction_grammar as lang
 from ectlab.eval.cells import make_episodes
 from ectlab.eval.oracle import parse_instruction
 from ectlab.eval.rollout import (RECORD_FIELDS, CheckpointError, RolloutConfig, evaluate, evaluate_checkpoint,

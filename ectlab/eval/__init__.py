@@ -1,6 +1,6 @@
 """Evaluation: perturbation cells, the scripted oracle, vectorized rollouts, behaviour labels.
 
-* :mod:`.instructions` -- the instruction language of the task set: goal tuples rendered
+* :mod:`.instruction_grammar` -- the instruction language of the task set: goal tuples rendered
   as training-style text, paraphrase templates never used in training, and the
   semantics of the spatial relations ("next to", "farthest from", ...).
 * :mod:`.cells` -- the six perturbation cells (id, sem, obj, swap, task, env), the

@@ -99,7 +99,7 @@ class OraclePolicy:
         self._replay = None
 
     def reset(self, episodes) -> None:
-        from . import instructions as lang
+        from . import instruction_grammar as lang
         from .oracle import ParseError, parse_instruction
         from .scripted import ScriptedPolicy, plan_for_episode
         plans = {}

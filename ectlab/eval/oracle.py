@@ -10,7 +10,7 @@ The oracle never reads the episode's structured goals to act. It
    middle of the table"); "it" refers to the object picked in the previous clause; "put
    both X and Y D" and "put X D1 and Y D2" give two goals;
 2. resolves every noun phrase against the ground-truth poses of the reset scene
-   (:func:`ectlab.eval.instructions.resolve_np`, spatial relations included);
+   (:func:`ectlab.eval.instruction_grammar.resolve_np`, spatial relations included);
 3. runs :func:`ectlab.expert.run_expert` on those goals from the episode's initial state.
 
 It *scores* with the episode's goal predicates at the terminal state, so a misread
@@ -30,7 +30,7 @@ from ..seeding import derive_seed
 from ..sim.env import ManipulationEnv
 from ..tasks.predicates import goal_status
 from ..tasks.suites import SUITES, task_names
-from . import instructions as lang
+from . import instruction_grammar as lang
 from .cells import CELLS, Episode, make_episodes
 
 PICK_VERBS = {"pick", "grab", "take", "lift", "grasp", "get", "fetch", "collect"}

@@ -34,9 +34,9 @@ import numpy as np
 
 from ..seeding import derive_seed
 from ..tasks.suites import get_task
-from . import instructions as lang
+from . import instruction_grammar as lang
 from .cells import (SPATIAL_MARGIN, Episode, with_pos, base_scene, goal_options,
-                    initial_state, invalid_reason, requirement_change, task_options, task_text, training_instructions)
+                    initial_state, invalid_reason, requirement_change, task_options, task_text, all_task_instructions)
 
 PROBE_RULES = {
     "spatial": ("R_s1", "R_s2_other", "R_s2_same", "R_s3"),
@@ -58,7 +58,7 @@ def _spatial_relation_options(spec, base, same: bool) -> list[tuple[str, tuple]]
     False) or the same bowl (True) by at least SPATIAL_MARGIN."""
     src_rel = lang.spatial_relation(spec.instruction)
     ents = lang.layout(base)
-    banned = training_instructions()
+    banned = all_task_instructions()
     target = spec.goals[0][1]
     out = []
     for rel in SPATIAL_RELATIONS:
