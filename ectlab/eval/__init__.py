@@ -9,6 +9,8 @@
   ground-truth expert; the per-suite x cell check of every cell's executability.
 * :mod:`.rollout` -- lockstep vectorized policy evaluation with batched inference,
   parquet records and filmstrips.
+* :mod:`.policy_adapter` -- a trained flow-matching policy in the rollout's ``act``
+  interface, and checkpoint loading with errors that name the path.
 * :mod:`.video` -- rollout videos: agent-view frames of every control step as H.264 mp4.
 * :mod:`.labels` -- automatic (not human) behaviour labels: source completion,
   nearest-demonstration task, coarse label, and the swap-and-shift stress probe.
