@@ -30,7 +30,7 @@ def test_digest_changes_with_a_module_in_the_closure_only(tmp_path):
     d0 = script_digest(s, root)
     assert d0 == script_digest(s, root) and len(d0) == 16
     assert d0 == script_digest(s)                    # same sources, same digest, wherever they lie
-    (root / "paper_figures.py").write_text((root / "paper_figures.py").read_text() + "\n# unrelated\n")
+    (root / "report" / "figures.py").write_text((root / "report" / "figures.py").read_text() + "\n# unrelated\n")
     assert script_digest(s, root) == d0
     (root / "eval" / "replay.py").write_text((root / "eval" / "replay.py").read_text() + "\n# edit\n")
     assert script_digest(s, root) != d0

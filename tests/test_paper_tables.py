@@ -1,4 +1,4 @@
-"""Paper tables and figures (ectlab.paper_tables / ectlab.paper_figures) on small
+"""Paper tables and figures (ectlab.report: tables, swap_coverage, figures) on small
 hand-built record sets whose values are checked against hand computation and statsmodels."""
 from __future__ import annotations
 
@@ -12,8 +12,11 @@ import pandas as pd
 import pytest
 from statsmodels.stats.proportion import confint_proportions_2indep, proportion_confint
 
-from ectlab import paper_figures as F
-from ectlab import paper_tables as T
+from ectlab.report import figures as F
+from ectlab.report import formatting as Fmt
+from ectlab.report import records as R
+from ectlab.report import swap_coverage as S
+from ectlab.report import tables as T
 from ectlab.config import validate_config
 from ectlab.seeding import derive_seed
 from ectlab.stats import hierarchical_bootstrap_diff
@@ -107,7 +110,7 @@ def test_counterfactual_main_gain_and_newcombe(records):
     # the cross standard model is its own reference: no gain
     assert math.isnan(row(t, arch="cross", method="standard", cell="task").gain)
     d = T.counterfactual_main_display(t)
-    assert d.iloc[1]["Δ Swap [CI]"] == f"+30.0 [{T.fmt_signed(lo)}, {T.fmt_signed(hi)}]"
+    assert d.iloc[1]["Δ Swap [CI]"] == f"+30.0 [{Fmt.fmt_signed(lo)}, {Fmt.fmt_signed(hi)}]"
 
 
 def test_decomposition_values_and_bootstrap_determinism(records):
@@ -198,7 +201,7 @@ def test_label_shares_wilson_and_partition():
     assert row(t, method="standard", label="retrieval_like").k == 7
     base = t[~t["aggregate"].astype(bool)]
     assert (base.groupby("method").share.sum() - 1).abs().max() < 1e-9
-    assert list(t[t.method == "standard"].label) == list(T.LABEL_ORDER)
+    assert list(t[t.method == "standard"].label) == list(Fmt.LABEL_ORDER)
     d = T.label_shares_display(t)
     assert d.iloc[0]["Source retr."].startswith("5/10 (50.0 [")
 
@@ -207,7 +210,7 @@ def test_source_completion_rules_and_nn():
     rec = frame(episodes("prefix", "standard", 100, 0, "goal", "task", 2, 6, rule="R_g1", source_k=4),
                 episodes("prefix", "standard", 100, 0, "goal", "task", 0, 4, rule="R_g3", source_k=1, start=6),
                 episodes("prefix", "standard", 100, 0, "goal", "id", 4, 4))
-    lab = rec[list(T.EPISODE_KEYS)].copy()
+    lab = rec[list(R.EPISODE_KEYS)].copy()
     lab["nn_is_source"] = rec.episode < 5
     t = T.source_completion(rec, lab)
     assert list(t.rule) == ["R_g1", "R_g3", "all"] and set(t.cell) == {"task"}
@@ -225,17 +228,17 @@ def test_source_completion_rules_and_nn():
 def test_layout_distance_and_swap_coverage():
     a = {"plate": [0.0, 0.0, 0.0], "bowl": [0.1, 0.0, 1.0]}
     b = {"plate": [0.0, 0.3, 0.0], "bowl": [0.1, 0.4, 0.0], "other": [9, 9, 9]}
-    assert T.layout_distance(a, b) == pytest.approx(0.35)       # mean of 0.3 and 0.4; yaw ignored
-    assert math.isnan(T.layout_distance(a, {"x": [0, 0]}))
+    assert S.layout_distance(a, b) == pytest.approx(0.35)       # mean of 0.3 and 0.4; yaw ignored
+    assert math.isnan(S.layout_distance(a, {"x": [0, 0]}))
     L = lambda y: {"plate": [0.0, 0.0, 0.0], "bowl": [0.0, y, 0.0]}  # noqa: E731
     orig = pd.DataFrame({"suite": "spatial", "task": "t0", "layout": [L(0.0), L(0.1)]})
     trans = pd.DataFrame({"suite": "spatial", "task": "t0", "layout": [L(-0.2)]})
     swap = pd.DataFrame({"suite": "spatial", "task": "t0", "episode": [0, 1], "layout": [L(-0.1), L(0.3)]})
     ident = pd.DataFrame({"suite": "spatial", "task": "t0", "episode": [0, 1], "layout": [L(0.02), L(0.1)]})
-    d = T.swap_distances(swap, orig, trans, ident)
+    d = S.swap_distances(swap, orig, trans, ident)
     sw = d[d.cell == "swap"]
     assert list(sw.to_original) == pytest.approx([0.05, 0.1]) and list(sw.to_transformed) == pytest.approx([0.05, 0.25])
-    s = T.swap_coverage(d).iloc[0]
+    s = S.swap_coverage(d).iloc[0]
     assert s.id_scale_cm == pytest.approx(100 * np.percentile([0.01, 0.0], 90))
     assert s.median_to_original_cm == pytest.approx(7.5) and s.min_to_transformed_cm == pytest.approx(5.0)
     assert s.within_id_scale_transformed == 0.0 and s.n_swap == 2
@@ -276,12 +279,12 @@ def _write_layout_files(root):
 def test_swap_coverage_from_files(tmp_path):
     demo, cp, eps = _write_layout_files(tmp_path)
     subsets = {"100": {demo: ["demo_0", "demo_1"]}}
-    lay = T.read_layouts(episode_files=eps, demo_files=[demo], counterpart_files=[cp], subsets=subsets)
+    lay = S.read_layouts(episode_files=eps, demo_files=[demo], counterpart_files=[cp], subsets=subsets)
     assert list(lay["originals"].demo) == ["demo_0", "demo_1"]          # the training pool only
     assert list(lay["transformed"].demo) == ["demo_0", "demo_1"]        # counterparts of that pool
     assert sorted(lay["episodes"].cell.unique()) == ["id", "swap"]
     out = {k: str(tmp_path / f"swap.{k}") for k in ("csv", "md", "tex")}
-    t = T.make_swap_coverage(outputs=out, episode_files=eps, demo_files=[demo], counterpart_files=[cp],
+    t = S.make_swap_coverage(outputs=out, episode_files=eps, demo_files=[demo], counterpart_files=[cp],
                              subsets=None, distances_csv=str(tmp_path / "d.csv"))
     r = t.iloc[0]
     # swap bowl at y=-0.2, -0.19; nearest original y=0.1 -> 0.3 / 2 (plate shared, distance 0)
@@ -327,12 +330,12 @@ def test_subset_grids_give_fewer_rows(tmp_path, grid):
     else:
         counts = {("cross", "ect_data", 100): {"swap": (3,)}}
     rec = grid_records(counts, suites=("spatial", "long"))
-    labels = rec[list(T.EPISODE_KEYS)].assign(coarse_label="collapse", nn_is_source=False)
+    labels = rec[list(R.EPISODE_KEYS)].assign(coarse_label="collapse", nn_is_source=False)
     for name, (builder, display, needs, _) in T.TABLES.items():
         args = {"records": [rec], "labels": [labels], "records+labels": [rec, labels]}["+".join(needs)]
         tidy = builder(*args)
         out = {k: str(tmp_path / f"{name}.{k}") for k in ("csv", "md", "tex")}
-        T.write_table(tidy, display(tidy), **out)
+        Fmt.write_table(tidy, display(tidy), **out)
         assert "\\bottomrule" in open(out["tex"]).read()
     if grid == "smoke":
         assert set(T.decomposition(rec, B=100).arch) == {"prefix"}
@@ -363,7 +366,7 @@ def test_stats_config_defaults():
 def test_figures_exist_and_are_byte_identical(tmp_path, records):
     demo, _, _ = _write_layout_files(tmp_path)
     rec = records[records.suite == "spatial"]
-    labels = rec[list(T.EPISODE_KEYS)].assign(
+    labels = rec[list(R.EPISODE_KEYS)].assign(
         coarse_label=np.where(rec.success, "correct", "source_retrieval"), nn_is_source=True,
         nn_task_euclid="spatial_00")
     digests = []
@@ -384,7 +387,7 @@ def test_figures_exist_and_are_byte_identical(tmp_path, records):
 
 
 def test_figures_on_empty_input(tmp_path):
-    empty = pd.DataFrame(columns=list(T.REQUIRED))
+    empty = pd.DataFrame(columns=list(R.REQUIRED))
     F.cell_success_figure(empty, [str(tmp_path / "a.png")])
     F.ect_gains_figure(empty, [str(tmp_path / "b.png")])
     F.label_composition_figure(None, [str(tmp_path / "c.png")])

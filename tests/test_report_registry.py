@@ -9,8 +9,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from ectlab import paper_figures as F
-from ectlab import paper_tables as T
+from ectlab.report import figures as F
+from ectlab.report import records as R
+from ectlab.report import tables as T
 from ectlab.report.registry import ARTIFACTS, artifact, paper_figures, paper_tables, resolve
 
 REPO = Path(__file__).resolve().parents[1]
@@ -72,10 +73,21 @@ def test_label_shares_are_one_computation_and_honour_alpha(tmp_path):
     from ectlab.eval.pipeline import label_share_table
     p = _labels(tmp_path)
     stage4 = label_share_table([p]).set_index("label")
-    paper = T.label_shares(T.read_labels([p])).set_index("label")
+    paper = T.label_shares(R.read_labels([p])).set_index("label")
     for lab in stage4.index:
         for c in ("k", "n", "share", "lo", "hi"):
             assert stage4.loc[lab, c] == pytest.approx(paper.loc[lab, c], abs=1e-4), (lab, c)
     assert paper.loc["retrieval_like", "k"] == 3 and stage4.loc["correct", "share"] == 0.6
     wide, narrow = label_share_table([p], alpha=0.01), label_share_table([p], alpha=0.2)
     assert (wide.hi - wide.lo > narrow.hi - narrow.lo).all()
+
+
+def test_old_module_paths_re_export_the_report_package():
+    """ectlab.paper_tables / ectlab.paper_figures are kept for old imports only."""
+    from ectlab import paper_figures, paper_tables
+    from ectlab.report import formatting, swap_coverage
+    assert paper_tables.make_table is T.make_table and paper_tables.TABLES is T.TABLES
+    assert paper_tables.five_cell is T.five_cell and paper_tables.read_records is R.read_records
+    assert paper_tables.write_table is formatting.write_table
+    assert paper_tables.make_swap_coverage is swap_coverage.make_swap_coverage
+    assert paper_figures.make_figure is F.make_figure and paper_figures.FIGURES is F.FIGURES

@@ -27,8 +27,8 @@ MODEL_INFO = {"arch": "replay", "method": "replay", "scale": 100, "seed": 0}
 
 def layout_distance(a: Mapping[str, Sequence[float]], b: Mapping[str, Sequence[float]]) -> float:
     """Mean planar (x, y) distance in metres over the names two layouts share; inf if none
-    (:func:`ectlab.paper_tables.layout_distance`, which gives NaN there)."""
-    from ..paper_tables import layout_distance as mean_planar_distance
+    (:func:`ectlab.report.swap_coverage.layout_distance`, which gives NaN there)."""
+    from ..report.swap_coverage import layout_distance as mean_planar_distance
     d = mean_planar_distance(a, b)
     return math.inf if math.isnan(d) else d
 

@@ -8,7 +8,7 @@ two ways: ``workflow/rules/report.smk`` makes one rule per paper table / figure 
 :func:`paper_tables` / :func:`paper_figures`, and every rule that writes a registered file
 declares its outputs with ``outputs(name)`` from ``workflow/rules/common.smk``, which puts
 the first file in the Snakemake report under the registered caption and category.
-:func:`ectlab.paper_tables.make_table` / :func:`ectlab.paper_figures.make_figure` read
+:func:`ectlab.report.tables.make_table` / :func:`ectlab.report.figures.make_figure` read
 the inputs and parameters from here.  ``results/tables/provenance.json`` is not a table.
 """
 from __future__ import annotations
@@ -70,13 +70,13 @@ def _figure(name, stage, rule, builder, file=None, exts=("png",), **kw) -> Artif
 
 
 def _paper_table(name, builder, inputs, params, latex_caption) -> Artifact:
-    return _table(name, 5, f"paper_table_{name}", f"ectlab.paper_tables:{builder}", TABLE_EXTS, inputs=inputs,
-                  params=params, display=f"ectlab.paper_tables:{builder}_display", latex_caption=latex_caption,
+    return _table(name, 5, f"paper_table_{name}", f"ectlab.report.tables:{builder}", TABLE_EXTS, inputs=inputs,
+                  params=params, display=f"ectlab.report.tables:{builder}_display", latex_caption=latex_caption,
                   generated=True)
 
 
 def _paper_figure(name, builder, inputs, params) -> Artifact:
-    return _figure(name, 5, f"paper_figure_{name}", f"ectlab.paper_figures:{builder}", exts=FIGURE_EXTS,
+    return _figure(name, 5, f"paper_figure_{name}", f"ectlab.report.figures:{builder}", exts=FIGURE_EXTS,
                    inputs=inputs, params=params, generated=True)
 
 
@@ -130,9 +130,9 @@ _LIST = [
     _paper_table("source_completion", "source_completion", ("records", "labels"), ("alpha",),
                  "Source completion and NN source (%) of counterfactual rollouts per rule, {level} Wilson "
                  "intervals."),
-    _table("swap_coverage", 5, "paper_table_swap_coverage", "ectlab.paper_tables:make_swap_coverage", TABLE_EXTS,
-           params=("main_scale",)),
-    _table("swap_coverage_episodes", 5, "paper_table_swap_coverage", "ectlab.paper_tables:swap_distances",
+    _table("swap_coverage", 5, "paper_table_swap_coverage", "ectlab.report.swap_coverage:make_swap_coverage",
+           TABLE_EXTS, params=("main_scale",)),
+    _table("swap_coverage_episodes", 5, "paper_table_swap_coverage", "ectlab.report.swap_coverage:swap_distances",
            ("csv",)),
     _paper_figure("cell_success", "cell_success_figure", ("records",), ("alpha",)),
     _paper_figure("ect_gains", "ect_gains_figure", ("records",), ("main_scale", "alpha")),

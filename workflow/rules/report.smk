@@ -3,7 +3,7 @@
 # every stage, their rules, inputs, parameters and captions are registered once in
 # ectlab.report.registry; the paper rules below are generated from it, and every rule that
 # writes a registered file declares it with outputs(name) (common.smk), which puts it in the
-# report.  All statistics live in ectlab.paper_tables / ectlab.paper_figures.
+# report.  All statistics live in ectlab.report (tables, swap_coverage, figures).
 
 STATS = config["stats"]
 

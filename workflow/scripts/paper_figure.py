@@ -4,7 +4,7 @@ from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.paper_figures import make_figure  # noqa: E402
+from ectlab.report.figures import make_figure  # noqa: E402
 
 inp = snakemake.input
 make_figure(snakemake.params.figure, outputs=[snakemake.output.png, snakemake.output.pdf],

@@ -4,7 +4,7 @@ from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.paper_tables import make_swap_coverage  # noqa: E402
+from ectlab.report.swap_coverage import make_swap_coverage  # noqa: E402
 
 inp, out, p = snakemake.input, snakemake.output, snakemake.params
 df = make_swap_coverage(outputs={"csv": out.csv, "md": out.md, "tex": out.tex}, episode_files=list(inp.episodes),

@@ -4,7 +4,7 @@ from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.paper_tables import make_table  # noqa: E402
+from ectlab.report.tables import make_table  # noqa: E402
 
 out = snakemake.output
 df = make_table(snakemake.params.table, outputs={"csv": out.csv, "md": out.md, "tex": out.tex},
