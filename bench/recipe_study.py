@@ -70,8 +70,8 @@ def main(argv=None) -> int:
         return 0
     if a.cmd == "n_exec":
         import json
-        from ectlab.recipe_study import _cfg, eval_id
-        cfg = _cfg(None)
+        from ectlab.recipe_study import eval_id, study_config
+        cfg = study_config(None)
         for p in sorted(Path(a.out).glob("*/*/result.json")):
             res = json.loads(p.read_text())
             if a.recipes and res["recipe"] not in a.recipes:

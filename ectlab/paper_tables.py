@@ -1,7 +1,7 @@
-"""Kept for old imports: the paper tables now live in :mod:`ectlab.report` (tables, formatting, records, swap_coverage)."""
-from .report.formatting import (ARCH_LABEL, ARCH_ORDER, CELL_LABEL, COARSE_LABEL_TEXT, DECIMALS, LABEL_ORDER,  # noqa: F401
-                                METHOD_LABEL, METHOD_ORDER, SUITE_LABEL, SUITE_ORDER, fmt_signed, fmt_signed_ci,
-                                sort_rows, write_table)
+"""Kept for old imports: the paper tables now live in ectlab.report (tables, records, formatting, swap_coverage)."""
+from .report.formatting import (ARCH_LABEL, ARCH_ORDER, CELL_LABEL, COARSE_LABEL_TEXT, DECIMALS,  # noqa: F401
+                                LABEL_ORDER, METHOD_LABEL, METHOD_ORDER, SUITE_LABEL, SUITE_ORDER, fmt_signed,
+                                fmt_signed_ci, sort_rows, write_table)
 from .report.records import (EPISODE_KEYS, LABEL_COLUMNS, REQUIRED, TABLE_COLUMNS, model_keys,  # noqa: F401
                              prepare_records, read_labels, read_records)
 from .report.swap_coverage import (layout_distance, make_swap_coverage, read_layouts, swap_coverage,  # noqa: F401

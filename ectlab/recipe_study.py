@@ -73,7 +73,9 @@ RECIPES: dict[str, dict] = {
 PROTOCOL = {"tasks_per_suite": 2}
 
 
-def _cfg(config_path: str | None):
+def study_config(config_path: str | None):
+    """The workflow config (``config_path``, default ``config/config.yaml``) with the study's
+    fixed task set (:data:`PROTOCOL`)."""
     from .config import load_config
     cfg = load_config(config_path or "config/config.yaml")
     cfg.update(PROTOCOL)
@@ -107,7 +109,7 @@ def build_data(variant: str, out: str, config_path: str | None = None) -> str:
     from .seeding import derive_seed
     from .training.subsets import write_subsets
     from .transforms import Transform
-    cfg = _cfg(config_path)
+    cfg = study_config(config_path)
     root = data_root(variant, out)
     d, c, sim = cfg["demos"], cfg["counterparts"], cfg["sim"]
     size = variant_image_size(variant, cfg)
@@ -147,7 +149,7 @@ def run_one(recipe: str, method: str = "standard", arch: str = "prefix", seed: i
     from .language import load_embeddings
     from .training.pipeline import grid_train_config
     from .training.train import load_policy, train
-    cfg = _cfg(config_path)
+    cfg = study_config(config_path)
     rec = RECIPES[recipe]
     root = data_root(rec["data"], out)
     if rec["data"] != "default" and not os.path.exists(f"{root}/subsets/subsets.json"):

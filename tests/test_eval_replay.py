@@ -5,7 +5,7 @@ import pytest
 
 from ectlab.demos import generate_demos
 from ectlab.eval.cells import make_episodes
-from ectlab.eval.replay import NearestDemoReplay, _Demo, layout_distance, load_demo_bank, scene_layout
+from ectlab.eval.replay import BankDemo, NearestDemoReplay, layout_distance, load_demo_bank, scene_layout
 from ectlab.eval.rollout import RolloutConfig, evaluate
 
 
@@ -24,9 +24,9 @@ class _Ep:
 def test_layout_distance_and_choice():
     assert layout_distance({"a": [0, 0, 0], "b": [1, 1, 0]}, {"a": [0.3, 0.4, 1], "c": [5, 5, 0]}) == pytest.approx(0.5)
     assert layout_distance({"a": [0, 0]}, {"b": [0, 0]}) == np.inf
-    bank = [_Demo("t0", "put the bowl on the plate", {"bowl": [0.1, 0.0]}, np.full((5, 7), 0.1)),
-            _Demo("t0", "put the bowl on the plate", {"bowl": [0.3, 0.0]}, np.full((5, 7), 0.3)),
-            _Demo("t1", "open the drawer", {"bowl": [0.31, 0.0]}, np.full((5, 7), 0.9))]
+    bank = [BankDemo("t0", "put the bowl on the plate", {"bowl": [0.1, 0.0]}, np.full((5, 7), 0.1)),
+            BankDemo("t0", "put the bowl on the plate", {"bowl": [0.3, 0.0]}, np.full((5, 7), 0.3)),
+            BankDemo("t1", "open the drawer", {"bowl": [0.31, 0.0]}, np.full((5, 7), 0.9))]
     emb = _emb(["put the bowl on the plate", "open the drawer"])
     emb["put the bowl onto the plate"] = emb["put the bowl on the plate"] + 0.01   # a near paraphrase
     eps = [_Ep("e0", "put the bowl onto the plate", {"bowl": [0.29, 0.0]}),

@@ -34,14 +34,15 @@ def layout_distance(a: Mapping[str, Sequence[float]], b: Mapping[str, Sequence[f
 
 
 @dataclass
-class _Demo:
+class BankDemo:
+    """One training demonstration of the replay bank: task, instruction, initial layout, actions."""
     task: str
     instruction: str
     layout: dict
     actions: np.ndarray          # (T, 7)
 
 
-def load_demo_bank(demo_files: Sequence[str], names: Mapping[str, Sequence[str]] | None = None) -> list[_Demo]:
+def load_demo_bank(demo_files: Sequence[str], names: Mapping[str, Sequence[str]] | None = None) -> list[BankDemo]:
     """The training demonstrations (``names[file]`` of each file, all when None)."""
     from ..io import as_str, demo_names, json_attr, open_demo_file
     out = []
@@ -52,7 +53,7 @@ def load_demo_bank(demo_files: Sequence[str], names: Mapping[str, Sequence[str]]
                 g = f["data"][n]
                 lay = g.attrs["layout"]
                 instr = g.attrs.get("instruction", f.attrs.get("instruction"))
-                out.append(_Demo(str(g.attrs.get("task", f.attrs.get("task"))),
+                out.append(BankDemo(str(g.attrs.get("task", f.attrs.get("task"))),
                                  as_str(instr), json_attr(lay),
                                  np.asarray(g["actions"][()], dtype=np.float64)))
     if not out:
@@ -72,7 +73,7 @@ class NearestDemoReplay:
             (the rollout's), which maps the chunk index to the demo time.
     """
 
-    def __init__(self, bank: Sequence[_Demo], episodes, embeddings: Mapping[str, np.ndarray], horizon: int = 16,
+    def __init__(self, bank: Sequence[BankDemo], episodes, embeddings: Mapping[str, np.ndarray], horizon: int = 16,
                  n_exec: int = 8):
         self.bank = list(bank)
         self.horizon, self.n_exec = int(horizon), int(n_exec)

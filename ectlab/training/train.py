@@ -132,7 +132,7 @@ def _demo_names(path: str) -> list[str]:
         return demo_names(f)
 
 
-def _resolve_file(p: str, base: Path) -> str:
+def resolve_pair_path(p: str, base: Path) -> str:
     """A pair-index path as written if it exists, else relative to the index's directory."""
     if os.path.exists(p) or os.path.isabs(p):
         return p
@@ -179,8 +179,8 @@ def build_training_data(cfg: TrainConfig, embeddings: Mapping[str, np.ndarray] |
         if cfg.pair_index:
             df = read_pair_index(cfg.pair_index)
             base = Path(cfg.pair_index).parent
-            df = df.assign(source_file=[_resolve_file(p, base) for p in df["source_file"]],
-                           counterpart_file=[_resolve_file(p, base) for p in df["counterpart_file"]])
+            df = df.assign(source_file=[resolve_pair_path(p, base) for p in df["source_file"]],
+                           counterpart_file=[resolve_pair_path(p, base) for p in df["counterpart_file"]])
             keep = np.array([is_selected(f, n) for f, n in zip(df["source_file"], df["source_demo"])], dtype=bool)
             pairs = df[keep].reset_index(drop=True)
             if pairs.empty:

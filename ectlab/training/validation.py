@@ -70,12 +70,12 @@ def _pairs(pair_index: str | None):
     if not pair_index or not os.path.exists(pair_index):
         return None
     from .samplers import read_pair_index
-    from .train import _resolve_file
+    from .train import resolve_pair_path
     from pathlib import Path
     df = read_pair_index(pair_index)
     base = Path(pair_index).parent
-    return df.assign(source_file=[path_key(_resolve_file(p, base)) for p in df["source_file"]],
-                     counterpart_file=[_resolve_file(p, base) for p in df["counterpart_file"]])
+    return df.assign(source_file=[path_key(resolve_pair_path(p, base)) for p in df["source_file"]],
+                     counterpart_file=[resolve_pair_path(p, base) for p in df["counterpart_file"]])
 
 
 def _with_counterparts(files: Sequence[str], names: Sequence[Sequence[str]], pairs):
