@@ -13,14 +13,14 @@ def rel(paths):
 
 
 def test_closure_follows_absolute_relative_and_function_level_imports():
-    demos = rel(module_closure(SCRIPTS / "generate_demos.py"))
+    demos = rel(module_closure(SCRIPTS / "demos.py"))
     assert {"__init__.py", "demos.py", "expert.py", "sim/env.py", "tasks/suites.py"} <= demos
     assert "training/train.py" not in demos and "policy/base.py" not in demos
-    train = rel(module_closure(SCRIPTS / "train_policy.py"))
+    train = rel(module_closure(SCRIPTS / "train.py"))
     # train.py imports validation inside a function, validation imports samplers relatively
     assert {"training/train.py", "training/validation.py", "training/samplers.py", "policy/layers.py"} <= train
     replay = rel(module_closure(SCRIPTS / "evaluate_replay.py"))
-    assert "eval/replay.py" in replay and "eval/replay.py" not in rel(module_closure(SCRIPTS / "evaluate_model.py"))
+    assert "eval/replay.py" in replay and "eval/replay.py" not in rel(module_closure(SCRIPTS / "evaluate.py"))
 
 
 def test_digest_changes_with_a_module_in_the_closure_only(tmp_path):

@@ -35,7 +35,7 @@ rule counterparts:
         mem_mb=2000,
         runtime=120,
     params:
-        code=code("build_counterparts.py"),
+        code=code("counterparts.py"),
         transforms=lambda wc: counterpart_transforms(wc.suite),
         center=list(config["counterparts"]["center"]),
         max_sources=config["counterparts"]["max_sources_per_task"],
@@ -45,7 +45,7 @@ rule counterparts:
         control_hz=config["sim"]["control_hz"],
         physics_dt=config["sim"]["physics_dt"],
     script:
-        "../scripts/build_counterparts.py"
+        "../scripts/counterparts.py"
 
 
 rule pair_index:

@@ -15,7 +15,7 @@ rule demos:
         mem_mb=2000,
         runtime=60,
     params:
-        code=code("generate_demos.py"),
+        code=code("demos.py"),
         suite=lambda wc: wc.suite,
         task=lambda wc: wc.task,
         n_per_task=config["demos"]["n_per_task"],
@@ -28,7 +28,7 @@ rule demos:
         physics_dt=config["sim"]["physics_dt"],
         seed=lambda wc: task_seed(wc.suite, wc.task),
     script:
-        "../scripts/generate_demos.py"
+        "../scripts/demos.py"
 
 
 rule demo_stats:

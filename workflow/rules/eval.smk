@@ -110,7 +110,7 @@ rule evaluate:
         mem_mb=EVAL["mem_mb"],
         runtime=120,
     params:
-        code=code("evaluate_model.py"),
+        code=code("evaluate.py"),
         model_info=lambda wc: {"arch": wc.arch, "method": wc.method, "scale": int(wc.scale), "seed": int(wc.seed)},
         n_envs=EVAL["n_envs"],
         n_exec=EVAL["n_exec"],
@@ -120,7 +120,7 @@ rule evaluate:
         torch_threads=EVAL["torch_threads"],
         seed=config["seed"],
     script:
-        "../scripts/evaluate_model.py"
+        "../scripts/evaluate.py"
 
 
 rule evaluate_replay:
@@ -192,12 +192,12 @@ rule labels:
         mem_mb=2000,
         runtime=30,
     params:
-        code=code("label_rollouts.py"),
+        code=code("labels.py"),
         max_per_task=config["training"]["demos_per_task"],
         metric="euclid",
         trained_tasks=lambda wc: task_ids(wc.suite),
     script:
-        "../scripts/label_rollouts.py"
+        "../scripts/labels.py"
 
 
 rule label_table:
@@ -276,7 +276,7 @@ rule stress_eval:
         mem_mb=EVAL["mem_mb"],
         runtime=60,
     params:
-        code=code("evaluate_model.py"),
+        code=code("evaluate.py"),
         model_info=lambda wc: {"arch": wc.arch, "method": wc.method, "scale": int(wc.scale), "seed": int(wc.seed)},
         n_envs=EVAL["n_envs"],
         n_exec=EVAL["n_exec"],
@@ -286,7 +286,7 @@ rule stress_eval:
         torch_threads=EVAL["torch_threads"],
         seed=config["seed"],
     script:
-        "../scripts/evaluate_model.py"
+        "../scripts/evaluate.py"
 
 
 rule stress_table:
@@ -366,7 +366,7 @@ rule probe_eval:
         mem_mb=EVAL["mem_mb"],
         runtime=60,
     params:
-        code=code("evaluate_model.py"),
+        code=code("evaluate.py"),
         model_info=lambda wc: {"arch": wc.arch, "method": wc.method, "scale": int(wc.scale), "seed": int(wc.seed)},
         n_envs=EVAL["n_envs"],
         n_exec=EVAL["n_exec"],
@@ -376,7 +376,7 @@ rule probe_eval:
         torch_threads=EVAL["torch_threads"],
         seed=config["seed"],
     script:
-        "../scripts/evaluate_model.py"
+        "../scripts/evaluate.py"
 
 
 rule probe_table:
@@ -482,7 +482,7 @@ rule filmstrips:
         mem_mb=EVAL["mem_mb"],
         runtime=30,
     params:
-        code=code("model_filmstrips.py"),
+        code=code("filmstrips.py"),
         episode_ids=[0],
         n_frames=8,
         video=True,
@@ -494,4 +494,4 @@ rule filmstrips:
         torch_threads=EVAL["torch_threads"],
         seed=config["seed"],
     script:
-        "../scripts/model_filmstrips.py"
+        "../scripts/filmstrips.py"

@@ -133,7 +133,7 @@ rule layout_counterparts:
         mem_mb=2000,
         runtime=120,
     params:
-        code=code("build_counterparts.py"),
+        code=code("counterparts.py"),
         transforms=[{"name": t["name"], "mirror": t.get("mirror"), "shift": list(t.get("shift", [0.0, 0.0]))}
                     for t in LS["transforms"]],
         center=list(config["counterparts"]["center"]),
@@ -144,7 +144,7 @@ rule layout_counterparts:
         control_hz=config["sim"]["control_hz"],
         physics_dt=config["sim"]["physics_dt"],
     script:
-        "../scripts/build_counterparts.py"
+        "../scripts/counterparts.py"
 
 
 rule layout_constructed_pairs:

@@ -163,7 +163,7 @@ rule mech_evaluate:
         mem_mb=EVAL["mem_mb"],
         runtime=120,
     params:
-        code=code("evaluate_model.py"),
+        code=code("evaluate.py"),
         model_info=mech_model_info,
         n_envs=EVAL["n_envs"],
         n_exec=EVAL["n_exec"],
@@ -173,7 +173,7 @@ rule mech_evaluate:
         torch_threads=EVAL["torch_threads"],
         seed=config["seed"],
     script:
-        "../scripts/evaluate_model.py"
+        "../scripts/evaluate.py"
 
 
 rule mech_labels:
@@ -192,12 +192,12 @@ rule mech_labels:
         mem_mb=2000,
         runtime=30,
     params:
-        code=code("label_rollouts.py"),
+        code=code("labels.py"),
         max_per_task=config["training"]["demos_per_task"],
         metric="euclid",
         trained_tasks=MECH_TASKS,
     script:
-        "../scripts/label_rollouts.py"
+        "../scripts/labels.py"
 
 
 # Two explicit rules, not a loop: Snakemake evaluates `script:` when the job runs, so a

@@ -62,11 +62,11 @@ rule paper_table_swap_coverage:
     log:
         "results/logs/paper/table_swap_coverage.log",
     params:
-        code=code("paper_swap_coverage.py"),
+        code=code("paper_table_swap_coverage.py"),
         scale=STATS["main_scale"],
         id_quantile=90.0,
     script:
-        "../scripts/paper_swap_coverage.py"
+        "../scripts/paper_table_swap_coverage.py"
 
 
 for _a in paper_figures():
@@ -113,7 +113,7 @@ rule provenance:
     log:
         "results/logs/provenance.log",
     params:
-        code=code("write_provenance.py"),
+        code=code("provenance.py"),
         environment=_environment_sha256(),
     script:
-        "../scripts/write_provenance.py"
+        "../scripts/provenance.py"

@@ -142,7 +142,7 @@ rule train:
         runtime=config["training"]["runtime"],
         gpu=config["training"]["gpus"],
     params:
-        code=code("train_policy.py"),
+        code=code("train.py"),
         arch=lambda wc: wc.arch,
         method=lambda wc: wc.method,
         scale=lambda wc: int(wc.scale),
@@ -160,7 +160,7 @@ rule train:
         recipe=config["training"]["recipe"],
         work_dir=lambda wc: f"results/work/train/{wc.arch}_{wc.method}_s{wc.scale}_seed{wc.seed}",
     script:
-        "../scripts/train_policy.py"
+        "../scripts/train.py"
 
 
 rule training_curves:

@@ -1,4 +1,5 @@
-"""Snakemake script for rule `data_subsets`: nested per-task subsets of the original demos."""
+"""Snakemake script for rule `data_subsets` (and `mech_subsets`): nested per-task subsets of the
+original demos."""
 
 from ectlab.job import job
 

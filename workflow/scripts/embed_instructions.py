@@ -1,4 +1,4 @@
-"""Snakemake script for rule `embed_instructions`."""
+"""Snakemake script for rule `embed_instructions` (and `embed_probe_instructions`, `mech_embeddings`)."""
 
 from ectlab.job import job
 

@@ -1,4 +1,4 @@
-"""Snakemake script for rule `eval_episodes`."""
+"""Snakemake script for rule `eval_episodes` (and `mech_episodes`)."""
 
 from ectlab.job import job
 

@@ -1,4 +1,5 @@
-"""Snakemake script for rule `pair_index`: concatenate the per-task pair indices."""
+"""Snakemake script for rule `pair_index` (and `layout_constructed_pairs`): concatenate the
+per-task pair indices."""
 
 from ectlab.job import job
 

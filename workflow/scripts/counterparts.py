@@ -1,4 +1,5 @@
-"""Snakemake script for rule `counterparts`: forwards params to ectlab.counterparts."""
+"""Snakemake script for rule `counterparts` (and `layout_counterparts`): forwards params to
+ectlab.counterparts."""
 
 from ectlab.job import job
 

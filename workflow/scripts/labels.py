@@ -1,4 +1,4 @@
-"""Snakemake script for rule `labels`."""
+"""Snakemake script for rule `labels` (and `mech_labels`)."""
 
 from ectlab.job import job
 

@@ -1,4 +1,5 @@
-"""Snakemake script for rule `evaluate`: one model on one suite's stored episodes."""
+"""Snakemake script for rule `evaluate` (and `stress_eval`, `probe_eval`, `mech_evaluate`): one
+model on one suite's stored episodes."""
 
 from ectlab.job import job
 
