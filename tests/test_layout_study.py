@@ -300,7 +300,13 @@ def test_dry_run_layout_study_target(tmp_path):
     (tmp_path / "c.yaml").write_text("layout_study:\n  companions: false\n  calvin: false\n  seeds: [0, 1]\n")
     c = _dry_run("layout_study", "--configfile", "config/smoke.yaml", str(tmp_path / "c.yaml"))
     assert c["layout_train"] == 8 and "layout_counterparts" not in c and c["layout_natural_pairs"] == 1
-    assert not any(k.startswith("layout") for k in _dry_run("all", "--configfile", "config/smoke.yaml"))
+    # `all` plans the study's jobs too, unless layout_study.in_all is false
+    in_all = _dry_run("all", "--configfile", "config/smoke.yaml", str(tmp_path / "c.yaml"))
+    jobs = {k: v for k, v in c.items() if k.startswith("layout_") and k != "layout_study"}   # not the target
+    assert {k: v for k, v in in_all.items() if k.startswith("layout_")} == jobs
+    (tmp_path / "off.yaml").write_text("layout_study:\n  in_all: false\n")
+    off = _dry_run("all", "--configfile", "config/smoke.yaml", str(tmp_path / "off.yaml"))
+    assert not any(k.startswith("layout") for k in off)
 
 
 # ----------------------------------------------------------------------------- offline layout probe

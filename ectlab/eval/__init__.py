@@ -1,6 +1,6 @@
 """Evaluation: perturbation cells, the scripted oracle, vectorized rollouts, behaviour labels.
 
-* :mod:`.instructions` -- the instruction language of the task set: goal tuples rendered
+* :mod:`.instruction_grammar` -- the instruction language of the task set: goal tuples rendered
   as training-style text, paraphrase templates never used in training, and the
   semantics of the spatial relations ("next to", "farthest from", ...).
 * :mod:`.cells` -- the six perturbation cells (id, sem, obj, swap, task, env), the
@@ -9,6 +9,8 @@
   ground-truth expert; the per-suite x cell check of every cell's executability.
 * :mod:`.rollout` -- lockstep vectorized policy evaluation with batched inference,
   parquet records and filmstrips.
+* :mod:`.policy_adapter` -- a trained flow-matching policy in the rollout's ``act``
+  interface, and checkpoint loading with errors that name the path.
 * :mod:`.video` -- rollout videos: agent-view frames of every control step as H.264 mp4.
 * :mod:`.labels` -- automatic (not human) behaviour labels: source completion,
   nearest-demonstration task, coarse label, and the swap-and-shift stress probe.

@@ -65,7 +65,7 @@ def layout_probe(policy, dataset, layouts: Sequence[str], times: Sequence[int] =
     """Probe rows (t, own_layout, follows_view, chance, n) of ``policy`` on ``dataset``
     (a :class:`~ectlab.training.dataset.DemoDataset`); ``layouts[i]`` names demo i's layout.
     ``policy`` needs ``cfg.horizon``, ``cfg.action_dim`` and ``sample_actions(batch, noise=)``."""
-    from ..training.validation import _decode, _rows_batch
+    from ..training.validation import decode_chunks, rows_batch
     layouts = list(layouts)
     if len(layouts) != dataset.num_demos:
         raise ValueError(f"{len(layouts)} layout names for {dataset.num_demos} demos")
@@ -78,15 +78,15 @@ def layout_probe(policy, dataset, layouts: Sequence[str], times: Sequence[int] =
             lay = [layouts[m] for m in ms]
             if len(set(lay)) < 2:
                 continue
-            b = _rows_batch(dataset, np.array([dataset.example_index(m, t) for m in ms]))
+            b = rows_batch(dataset, np.array([dataset.example_index(m, t) for m in ms]))
             gt = b["actions"][:, :, :3].sum(1).double()                                 # (k, 3)
-            near = torch.cdist(_decode(policy, b, seed)[:, :, :3].sum(1).double().cpu(), gt).argmin(1).numpy()
+            near = torch.cdist(decode_chunks(policy, b, seed)[:, :, :3].sum(1).double().cpu(), gt).argmin(1).numpy()
             own += [lay[near[j]] == lay[j] for j in range(len(ms))]
             chance += [lay.count(lay[j]) / len(lay) for j in range(len(ms))]
             perm = _view_partner(lay)
             bs = dict(b)
             bs[CAMERA_KEYS[0]] = b[CAMERA_KEYS[0]][perm]
-            near = torch.cdist(_decode(policy, bs, seed)[:, :, :3].sum(1).double().cpu(), gt).argmin(1).numpy()
+            near = torch.cdist(decode_chunks(policy, bs, seed)[:, :, :3].sum(1).double().cpu(), gt).argmin(1).numpy()
             follow += [lay[near[j]] == lay[perm[j]] for j in range(len(ms))]
         rows.append({"t": int(t), "own_layout": float(np.mean(own)) if own else float("nan"),
                      "follows_view": float(np.mean(follow)) if follow else float("nan"),

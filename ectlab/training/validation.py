@@ -70,12 +70,12 @@ def _pairs(pair_index: str | None):
     if not pair_index or not os.path.exists(pair_index):
         return None
     from .samplers import read_pair_index
-    from .train import _resolve_file
+    from .train import resolve_pair_path
     from pathlib import Path
     df = read_pair_index(pair_index)
     base = Path(pair_index).parent
-    return df.assign(source_file=[path_key(_resolve_file(p, base)) for p in df["source_file"]],
-                     counterpart_file=[_resolve_file(p, base) for p in df["counterpart_file"]])
+    return df.assign(source_file=[path_key(resolve_pair_path(p, base)) for p in df["source_file"]],
+                     counterpart_file=[resolve_pair_path(p, base) for p in df["counterpart_file"]])
 
 
 def _with_counterparts(files: Sequence[str], names: Sequence[Sequence[str]], pairs):
@@ -156,14 +156,17 @@ def _parse_layout(lay) -> np.ndarray | None:
 
 
 # ----------------------------------------------------------------------------- helpers
-def _decode(policy, batch: dict, seed: int) -> torch.Tensor:
+def decode_chunks(policy, batch: dict, seed: int) -> torch.Tensor:
+    """(B, H, A) chunks ``policy`` decodes for ``batch`` from noise seeded by ``seed`` only
+    (the same noise for every call with the same batch size: decodes differ by input)."""
     b = batch["lang_emb"].shape[0]
     g = torch.Generator().manual_seed(derive_seed(seed, "validation_decode"))
     noise = torch.randn(b, policy.cfg.horizon, policy.cfg.action_dim, generator=g)
     return policy.sample_actions(batch, noise=noise)
 
 
-def _rows_batch(ds: DemoDataset, rows: np.ndarray) -> dict:
+def rows_batch(ds: DemoDataset, rows: np.ndarray) -> dict:
+    """The policy-input batch of example ``rows`` (B,) of ``ds``, without augmentation."""
     batch = ds.get_batch(rows)
     return {k: v for k, v in batch.items() if k not in ("index", "instruction_id")}
 
@@ -203,10 +206,10 @@ def validate(policy, vs: ValidationSet, seed: int = 0, probe_times: Sequence[int
     rng = np.random.Generator(np.random.PCG64(derive_seed(seed, "validation_rows")))
     if len(orig_rows) > MAX_LOSS_EXAMPLES:
         orig_rows = np.sort(rng.choice(orig_rows, MAX_LOSS_EXAMPLES, replace=False))
-    batch = _rows_batch(ds, orig_rows)
+    batch = rows_batch(ds, orig_rows)
     g = torch.Generator().manual_seed(derive_seed(seed, "validation_loss"))
     out["heldout_loss"] = float(policy.loss(batch, generator=g).mean())
-    pred = _decode(policy, batch, seed)
+    pred = decode_chunks(policy, batch, seed)
     err = (pred - batch["actions"].to(pred.device)).pow(2)
     out["chunk_mse"] = float(err.mean())
     out["first_mse"] = float(err[:, 0].mean())
@@ -221,9 +224,9 @@ def validate(policy, vs: ValidationSet, seed: int = 0, probe_times: Sequence[int
                 if any(t >= ds.demo_length[m] for m in fam.members):
                     continue
                 rows = np.array([ds.example_index(m, t) for m in fam.members])
-                b = _rows_batch(ds, rows)
+                b = rows_batch(ds, rows)
                 gt = b["actions"][:, :, :3].sum(1).double()                      # (k, 3)
-                dec = _decode(policy, b, seed)[:, :, :3].sum(1).double().cpu()   # (k, 3)
+                dec = decode_chunks(policy, b, seed)[:, :, :3].sum(1).double().cpu()   # (k, 3)
                 nearest = torch.cdist(dec, gt).argmin(1).numpy()
                 for j, tr in enumerate(fam.transforms):
                     ok = bool(nearest[j] == j)
@@ -235,7 +238,7 @@ def validate(policy, vs: ValidationSet, seed: int = 0, probe_times: Sequence[int
                     perm = [(j + s) % k for j in range(k)]
                     bs = dict(b)
                     bs[CAMERA_KEYS[0]] = b[CAMERA_KEYS[0]][perm]
-                    near = torch.cdist(_decode(policy, bs, seed)[:, :, :3].sum(1).double().cpu(), gt).argmin(1)
+                    near = torch.cdist(decode_chunks(policy, bs, seed)[:, :, :3].sum(1).double().cpu(), gt).argmin(1)
                     hits = (near.numpy() == np.array(perm)).tolist()
                     follow += hits
                     if t == 0:

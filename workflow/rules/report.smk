@@ -3,7 +3,7 @@
 # every stage, their rules, inputs, parameters and captions are registered once in
 # ectlab.report.registry; the paper rules below are generated from it, and every rule that
 # writes a registered file declares it with outputs(name) (common.smk), which puts it in the
-# report.  All statistics live in ectlab.paper_tables / ectlab.paper_figures.
+# report.  All statistics live in ectlab.report (tables, swap_coverage, figures).
 
 STATS = config["stats"]
 
@@ -62,11 +62,11 @@ rule paper_table_swap_coverage:
     log:
         "results/logs/paper/table_swap_coverage.log",
     params:
-        code=code("paper_swap_coverage.py"),
+        code=code("paper_table_swap_coverage.py"),
         scale=STATS["main_scale"],
         id_quantile=90.0,
     script:
-        "../scripts/paper_swap_coverage.py"
+        "../scripts/paper_table_swap_coverage.py"
 
 
 for _a in paper_figures():
@@ -113,7 +113,7 @@ rule provenance:
     log:
         "results/logs/provenance.log",
     params:
-        code=code("write_provenance.py"),
+        code=code("provenance.py"),
         environment=_environment_sha256(),
     script:
-        "../scripts/write_provenance.py"
+        "../scripts/provenance.py"

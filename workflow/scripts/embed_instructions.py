@@ -1,10 +1,10 @@
-"""Snakemake script for rule `embed_instructions`."""
+"""Snakemake script for rule `embed_instructions` (and `embed_probe_instructions`, `mech_embeddings`)."""
 
 from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.instructions import all_instructions  # noqa: E402
+from ectlab.embedding_texts import all_instructions  # noqa: E402
 from ectlab.language import save_embeddings  # noqa: E402
 
 p = snakemake.params
