@@ -74,17 +74,25 @@ class EpisodeRecorder:
         return len(self.actions)
 
 
+# Compression of the image and state datasets: deflate (zlib) at level 1.  Not LZF: liblzf
+# leaves its hash table uninitialised (INIT_HTAB 0), so the same pixels compress to
+# different bytes depending on what the process did before (measured: the same demos
+# written after other tasks' demos differed in size by a few bytes); deflate is
+# deterministic, 20% smaller here, and about 0.1 ms per 64 px frame slower to write.
+COMPRESSION = {"compression": "gzip", "compression_opts": 1}
+
+
 def write_demo(grp: h5py.Group, rec: EpisodeRecorder, waypoints: np.ndarray, attrs: dict) -> None:
     T = len(rec)
     obs = grp.create_group("obs")
     for k in OBS_KEYS:
         arr = np.stack(rec.obs[k])
         if k in IMAGE_KEYS:
-            obs.create_dataset(k, data=arr.astype(np.uint8), compression="lzf", chunks=(1,) + arr.shape[1:])
+            obs.create_dataset(k, data=arr.astype(np.uint8), chunks=(1,) + arr.shape[1:], **COMPRESSION)
         else:
             obs.create_dataset(k, data=arr.astype(np.float32))
     grp.create_dataset("actions", data=np.stack(rec.actions).astype(np.float32))
-    grp.create_dataset("states", data=np.stack(rec.states), compression="lzf")
+    grp.create_dataset("states", data=np.stack(rec.states), **COMPRESSION)
     rewards = np.zeros(T, np.float32)
     rewards[-1] = 1.0
     dones = np.zeros(T, np.uint8)

@@ -1,5 +1,6 @@
 """Demonstration files: layout, determinism, state/observation agreement, stats table."""
 import json
+import os
 
 import h5py
 import numpy as np
@@ -70,6 +71,33 @@ def test_same_seed_same_arrays(demo_file, tmp_path, monkeypatch, capsys):
         for name in demo_names(a):
             for key in ("actions", "states", "obs/agentview_rgb", "path/waypoints"):
                 np.testing.assert_array_equal(a["data"][name][key][()], b["data"][name][key][()])
+
+
+_GENERATE = """
+import sys
+from ectlab.demos import generate_demos
+args = dict(suite="object", task="object_00", n_demos=2, max_attempts=6, seed=3, layout_noise=0.02,
+            waypoint_noise=0.005, image_size=32, control_hz=20, physics_dt=0.002)
+if sys.argv[2] == "after_other":
+    generate_demos(out_path=sys.argv[1] + ".other", **dict(args, suite="goal", task="goal_01", n_demos=1))
+generate_demos(out_path=sys.argv[1], **args)
+"""
+
+
+def test_same_seed_same_bytes_whatever_ran_before(tmp_path):
+    """The same arguments give a byte-identical file whether or not the process wrote other
+    demos first: the image compression must be deterministic.  (With LZF this failed: liblzf
+    leaves its hash table uninitialised, so the bytes depend on the process's history.)"""
+    import subprocess
+    import sys
+    env = dict(os.environ)
+    modes = ("first", "first", "first", "after_other")     # LZF differed in 2 of 3 such runs
+    for i, mode in enumerate(modes):
+        subprocess.run([sys.executable, "-c", _GENERATE, str(tmp_path / f"{i}.hdf5"), mode], check=True, env=env)
+    files = {(tmp_path / f"{i}.hdf5").read_bytes() for i in range(len(modes))}
+    assert len(files) == 1
+    with h5py.File(tmp_path / "0.hdf5", "r") as f:                 # a deterministic codec
+        assert {f["data/demo_0"][k].compression for k in ("obs/agentview_rgb", "states")} == {"gzip"}
 
 
 def test_different_seed_different_layout(demo_file, tmp_path, monkeypatch, capsys):
