@@ -98,13 +98,16 @@ def test_every_output_exists(smoke_run):
         assert len(f["data"]) == len(pairs[pairs.task == "spatial_00"])
     # the fixed-budget layout study and the CALVIN analog are part of `all`
     for p in ["tables/layout_study.csv", "tables/layout_study.md", "tables/layout_study.tex",
-              "figures/layout_study.png", "layout_study/oracle.csv"]:
+              "tables/layout_probe.csv", "tables/layout_probe.md", "figures/layout_study.png",
+              "layout_study/oracle.csv"]:
         assert (r / p).is_file(), p
     ls_models = sorted(p.parent.parent.name for p in (r / "layout_study/models").rglob("policy.pt"))
     from ectlab.layout_study.budgets import model_names
     assert ls_models == sorted(model_names(True, True))
     ls_table = pd.read_csv(r / "tables/layout_study.csv")
     assert len(ls_table) > 0
+    probe = pd.read_csv(r / "tables/layout_probe.csv")             # every model but the two companions
+    assert sorted(set(probe.model)) == sorted(m for m in model_names(True, True) if "companion" not in m)
 
 
 def test_second_dry_run_has_nothing_to_do(smoke_run):

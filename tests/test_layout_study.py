@@ -136,6 +136,19 @@ def test_layout_models_train_on_the_demo_files(demo_files, tmp_path):
     pool = pool_summary(tmp_path / "run" / "policy.pt")
     assert pool["n_examples"] == len(data.dataset) and pool["epochs"] == pytest.approx(2 * 8 / len(data.dataset),
                                                                                      abs=1e-4)
+    # the probe table reads the trained checkpoint from its models/<model>/seed<k>/ path
+    from ectlab.layout_study.probe import write_probe_table
+    mdir = tmp_path / "models" / "ect_data_ect_loss" / "seed0"
+    mdir.mkdir(parents=True)
+    (mdir / "policy.pt").write_bytes((tmp_path / "run" / "policy.pt").read_bytes())
+    texts = sorted(emb)
+    np.savez(tmp_path / "emb.npz", texts=np.array(texts, dtype=np.str_), embeddings=np.stack([emb[s] for s in texts]),
+             model=np.array("test"))
+    probe = write_probe_table([str(mdir / "policy.pt")], str(tmp_path / "sel.json"), str(tmp_path / "emb.npz"),
+                              str(tmp_path / "p.csv"), str(tmp_path / "p.md"), times=[0, 16])
+    assert list(probe.model) == ["ect_data_ect_loss"] * 2 and list(probe.t) == [0, 16] and (probe.n == 8).all()
+    assert probe.own_layout.between(0, 1).all() and np.allclose(probe.chance, 0.25)
+    assert pd.read_csv(tmp_path / "p.csv").shape == (2, 7) and "| ect_data_ect_loss |" in (tmp_path / "p.md").read_text()
     std = layout_train_config(model="standard", pairs=None, **kw)
     assert std.mode == "standard" and len(std.original_files) == 2
     with pytest.raises(ValueError, match="pairs required"):
@@ -296,7 +309,7 @@ def test_dry_run_layout_study_target(tmp_path):
     c = _dry_run("layout_study", "--configfile", "config/smoke.yaml")
     assert c["layout_demos"] == c["layout_counterparts"] == 16
     assert c["layout_train"] == c["layout_evaluate"] == 8 and c["layout_episodes"] == 6
-    assert c["layout_natural_pairs"] == 2 and c["layout_table"] == c["layout_study"] == 1
+    assert c["layout_natural_pairs"] == 2 and c["layout_table"] == c["layout_study"] == c["layout_probe_table"] == 1
     (tmp_path / "c.yaml").write_text("layout_study:\n  companions: false\n  calvin: false\n  seeds: [0, 1]\n")
     c = _dry_run("layout_study", "--configfile", "config/smoke.yaml", str(tmp_path / "c.yaml"))
     assert c["layout_train"] == 8 and "layout_counterparts" not in c and c["layout_natural_pairs"] == 1

@@ -19,7 +19,10 @@ every layout, at ``t``:
   from proprio or the wrist camera scores near 0.
 
 ``python -m ectlab.layout_study.probe POLICY.pt [...] --selections S --selection multi
---embeddings E`` prints one row per model and probe time.
+--embeddings E`` prints one row per model and probe time; the rule ``layout_probe_table``
+(part of the ``layout_study`` target) writes ``results/tables/layout_probe.{csv,md}`` for
+every model trained on all four layouts and both Standard models (which never saw three
+of them: the chance reference).
 """
 from __future__ import annotations
 
@@ -109,6 +112,41 @@ def probe_model(policy_path: str, selections: str, selection: str, embeddings: s
     ds = DemoDataset(files, [sel[f] for f in files], horizon=policy.cfg.horizon,
                      embeddings=load_embeddings(embeddings))
     return layout_probe(policy, ds, [lay_of[d.file] for d in ds.demos], times, seed)
+
+
+def write_probe_table(policy_files: Sequence[str], selections: str, embeddings: str, out_csv: str, out_md: str,
+                      selection: str = "multi", times: Sequence[int] = PROBE_TIMES, seed: int = 0) -> pd.DataFrame:
+    """:func:`probe_model` of every ``.../models/<model>/seed<k>/policy.pt`` on ``selection``;
+    one row per model, seed and probe time to CSV, and a Markdown table (mean over seeds)."""
+    import os
+    from pathlib import Path
+    rows = []
+    for p in sorted(policy_files):
+        model, sd = Path(p).parent.parent.name, Path(p).parent.name
+        df = probe_model(p, selections, selection, embeddings, times, seed)
+        rows.append(df.assign(model=model, seed=int(sd.removeprefix("seed"))))
+    cols = ["model", "seed", "t", "own_layout", "follows_view", "chance", "n"]
+    out = pd.concat(rows, ignore_index=True)[cols] if rows else pd.DataFrame(columns=cols)
+    for path in (out_csv, out_md):
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    out.round(4).to_csv(out_csv, index=False)
+    Path(out_md).write_text(probe_markdown(out, selection))
+    return out
+
+
+def probe_markdown(df: pd.DataFrame, selection: str = "multi") -> str:
+    """Own-layout share / follows-a-swapped-view share per model and probe time (percent)."""
+    ts = sorted(df["t"].unique()) if len(df) else []
+    head = (f"**Offline layout probe** (training demos of the `{selection}` selection): decodes whose nearest "
+            "expert chunk comes from the demo's own layout / from the layout of a swapped-in agent view, "
+            "percent (mean over seeds; chance "
+            + (f"{100 * df['chance'].mean():.0f}%" if len(df) else "n/a") + ").\n\n")
+    lines = ["| model | " + " | ".join(f"t = {t}" for t in ts) + " |", "|---|" + "---|" * len(ts)]
+    for model, g in df.groupby("model", sort=True):
+        m = g.groupby("t")[["own_layout", "follows_view"]].mean()
+        lines.append(f"| {model} | " + " | ".join(
+            f"{100 * m.loc[t, 'own_layout']:.0f} / {100 * m.loc[t, 'follows_view']:.0f}" for t in ts) + " |")
+    return head + "\n".join(lines) + "\n"
 
 
 def main(argv=None) -> None:

@@ -150,6 +150,7 @@ _LIST = [
     _table("layout_study", 7, "layout_table", "ectlab.layout_study.tables:write_layout_table", TABLE_EXTS),
     _figure("layout_study_figure", 7, "layout_figure", "ectlab.layout_study.tables:layout_figure",
             file="layout_study"),
+    _table("layout_probe", 7, "layout_probe_table", "ectlab.layout_study.probe:write_probe_table"),
 ]
 
 #: name -> Artifact, in stage order

@@ -326,9 +326,38 @@ rule layout_figure:
         "../scripts/layout_figure.py"
 
 
+def layout_probe_policies():
+    """Policies the layout probe reads: every model but the companions (which lack a layout)."""
+    return [f"{layout_model_dir(m, s)}/policy.pt" for m, s in layout_models() if not LAYOUT_MODELS[m].companion]
+
+
+rule layout_probe_table:
+    """Offline layout probe: do the models' decodes follow their own layout, and a swapped view?"""
+    input:
+        policies=layout_probe_policies(),
+        demos=layout_demo_files(),
+        selections=f"{LS_ROOT}/selections.json",
+        embeddings=f"{LS_ROOT}/embeddings.npz",
+    output:
+        **outputs("layout_probe"),
+    log:
+        "results/logs/layout_study/probe_table.log",
+    threads: 1
+    resources:
+        mem_mb=3000,
+    params:
+        code=code("layout_probe_table.py"),
+        selection="multi",
+        times=[0, 16, 40],
+        seed=config["seed"],
+    script:
+        "../scripts/layout_probe_table.py"
+
+
 rule layout_study:
-    """Target: the fixed-budget layout study and the CALVIN analog (table, figure, oracle check)."""
+    """Target: the fixed-budget layout study and the CALVIN analog (tables, figure, oracle check)."""
     input:
         rules.layout_table.output,
+        rules.layout_probe_table.output,
         rules.layout_figure.output,
         f"{LS_ROOT}/oracle.csv",
