@@ -42,6 +42,7 @@ def main(argv=None) -> int:
     r.add_argument("--jobs", type=int, default=2)
     r.add_argument("--out", default="results/recipe_study")
     r.add_argument("--config", default=None)
+    r.add_argument("--protocol", default="recipe", help="task set: recipe (2 per suite) or default (the config's)")
     one = sub.add_parser("one")
     one.add_argument("recipe")
     one.add_argument("method")
@@ -50,6 +51,7 @@ def main(argv=None) -> int:
     one.add_argument("--steps", type=int, default=None)
     one.add_argument("--out", default="results/recipe_study")
     one.add_argument("--config", default=None)
+    one.add_argument("--protocol", default="recipe")
     rv = sub.add_parser("revalidate", help="recompute the validation of finished runs")
     rv.add_argument("--out", default="results/recipe_study")
     ne = sub.add_parser("n_exec", help="re-score finished runs' ID success with another n_exec (inference setting)")
@@ -61,7 +63,7 @@ def main(argv=None) -> int:
     t.add_argument("--md", default="docs/recipe_study.md")
     a = ap.parse_args(argv)
     if a.cmd == "one":
-        res = run_one(a.recipe, a.method, a.arch, a.seed, a.steps, a.out, a.config)
+        res = run_one(a.recipe, a.method, a.arch, a.seed, a.steps, a.out, a.config, protocol=a.protocol)
         print({k: res[k] for k in ("recipe", "method", "cpu_minutes_train", "id")})
         return 0
     if a.cmd == "revalidate":
@@ -105,7 +107,8 @@ def main(argv=None) -> int:
             x, m = todo.pop(0)
             log = Path(a.out) / "logs" / f"{x}_{a.arch}_{m}_seed{a.seed}.log"
             log.parent.mkdir(parents=True, exist_ok=True)
-            cmd = [sys.executable, __file__, "one", x, m, "--arch", a.arch, "--seed", str(a.seed), "--out", a.out]
+            cmd = [sys.executable, __file__, "one", x, m, "--arch", a.arch, "--seed", str(a.seed), "--out", a.out,
+                   "--protocol", a.protocol]
             if a.steps:
                 cmd += ["--steps", str(a.steps)]
             if a.config:

@@ -67,18 +67,52 @@ RECIPES: dict[str, dict] = {
 }
 
 
-# The study's fixed task set: the first two tasks of each default suite, as when its
+# The first study's fixed task set: the first two tasks of each default suite, as when its
 # protocol was fixed (the default run has since moved Goal to five tasks); the data stay
 # the workflow's, so the study's demos, subsets and stored episodes are unchanged.
 PROTOCOL = {"tasks_per_suite": 2}
+# Task sets by protocol name: "recipe" (the first study, above) and "default" (the first-step
+# study, docs/first_step_study.md: the default config's own seven tasks, so that the study
+# predicts the default run).
+PROTOCOLS: dict[str, dict] = {"recipe": PROTOCOL, "default": {}}
+
+# The first-step study's candidates (docs/first_step_study.md): the adopted recipe with one
+# change each, every value fixed before the first run.
+_ADOPTED = {"policy": {"proprio_features": GRIPPER}, "train": {"wrist_dropout": 0.5}}
 
 
-def study_config(config_path: str | None):
+def _lever(policy: dict | None = None, train: dict | None = None, **extra) -> dict:
+    return {"policy": {**_ADOPTED["policy"], **(policy or {})}, "train": {**_ADOPTED["train"], **(train or {})},
+            "data": "default", **extra}
+
+
+FIRST_STEP_RECIPES: dict[str, dict] = {
+    "fs_adopted": _lever(),
+    # the first chunk of every demo (t < H = 16) drawn 5x as often (Wen et al. 2021 weight hard frames 5x)
+    "fs_early5": _lever(train={"early_steps": 16, "early_weight": 5.0}),
+    # flow time u ~ Beta(3, 1): E[t] = 0.25 instead of 0.40, more mass where the noisy action hides the mode
+    "fs_alpha3": _lever(policy={"time_beta_alpha": 3.0}),
+    # auxiliary readout of the demo's grasp and release points from the final prefix cache, weight 0.25
+    "fs_aux": _lever(policy={"aux_head": "grasp_place"}, train={"aux_weight": 0.25}),
+    # four (noise, time) draws per encoded observation, at matched CPU time: an update costs 2.0x
+    # (71-73 vs 141-149 ms, measured on the default data), so half the updates
+    "fs_draws4": _lever(train={"flow_draws": 4}, steps_factor=0.5),   # measured: 2.0x the CPU per update
+    # classifier-free guidance on the agent view: dropout 0.1 in training, w = 2 at inference
+    "fs_cfg2": _lever(policy={"guidance_weight": 2.0}, train={"agent_dropout": 0.1}),
+    # a spatial-softmax keypoint token per camera
+    "fs_keypoints": _lever(policy={"vision_keypoints": True}),
+}
+RECIPES.update(FIRST_STEP_RECIPES)
+
+
+def study_config(config_path: str | None, protocol: str = "recipe"):
     """The workflow config (``config_path``, default ``config/config.yaml``) with the study's
-    fixed task set (:data:`PROTOCOL`)."""
+    fixed task set (:data:`PROTOCOLS`)."""
     from .config import load_config
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"unknown protocol {protocol!r}; known: {sorted(PROTOCOLS)}")
     cfg = load_config(config_path or "config/config.yaml")
-    cfg.update(PROTOCOL)
+    cfg.update(PROTOCOLS[protocol])
     return cfg
 
 
@@ -140,7 +174,7 @@ def build_data(variant: str, out: str, config_path: str | None = None) -> str:
 
 def run_one(recipe: str, method: str = "standard", arch: str = "prefix", seed: int = 0, steps: int | None = None,
             out: str = "results/recipe_study", config_path: str | None = None, eval_suites: Sequence[str] | None = None,
-            validate_every: int = 0) -> dict:
+            validate_every: int = 0, protocol: str = "recipe") -> dict:
     """Train one (recipe, method, arch, seed) on the default tasks, evaluate it on the stored
     ``id`` episodes and write ``result.json``; returns its content."""
     import torch
@@ -149,7 +183,7 @@ def run_one(recipe: str, method: str = "standard", arch: str = "prefix", seed: i
     from .language import load_embeddings
     from .training.pipeline import grid_train_config
     from .training.train import load_policy, train
-    cfg = study_config(config_path)
+    cfg = study_config(config_path, protocol)
     rec = RECIPES[recipe]
     root = data_root(rec["data"], out)
     if rec["data"] != "default" and not os.path.exists(f"{root}/subsets/subsets.json"):
@@ -170,6 +204,7 @@ def run_one(recipe: str, method: str = "standard", arch: str = "prefix", seed: i
     cpu_train = time.process_time() - c0
     id_success = eval_id(run_dir / "policy.pt", cfg, eval_suites, image_size=size)
     result = {"recipe": recipe, "spec": rec, "method": method, "arch": arch, "seed": seed, "steps": steps,
+              "protocol": protocol, "clipped_share": summary.get("clipped_share"),
               "cpu_minutes_train": round(cpu_train / 60, 2), "ms_per_step": round(summary["ms_per_step"], 1),
               "n_examples": summary["n_examples"], "n_original_demos": summary["n_original_demos"],
               "n_counterpart_demos": summary["n_counterpart_demos"],
@@ -261,11 +296,20 @@ def study_table(results: Sequence[dict], alpha: float = 0.05):
                     "heldout_loss": _r(v.get("heldout_loss")), "chunk_mse": _r(v.get("chunk_mse"), 4),
                     "branch_acc": _r(v.get("branch_acc")), "image_follow": _r(v.get("image_follow")),
                     "image_follow_t0": _r(v.get("image_follow_t0")), "probe_cm": _r(v.get("probe_cm"), 1)})
+        for key in FIRST_STEP_COLUMNS:
+            if key in v:
+                row[key] = _r(v.get(key))
+        if r.get("clipped_share") is not None:
+            row["clipped"] = _r(r["clipped_share"], 2)
         rows.append(row)
     df = pd.DataFrame(rows)
     if len(df):
         df = df.sort_values(["method", "id_pooled"], ascending=[True, False]).reset_index(drop=True)
     return df
+
+
+# t = 0 metrics of the validation (ectlab.training.validation), shown where present
+FIRST_STEP_COLUMNS = ("branch_acc_t0", "t0_own_share", "t0_split_share", "t0_confident_wrong")
 
 
 def _r(x, nd=3):

@@ -167,13 +167,13 @@ def test_ect_loss_shares_noise_and_time(demo_dir, emb):
     policy.set_norm_stats(data.dataset.norm_stats())
     batch = data.dataset.get_batch(data.sampler.sample(), torch.Generator().manual_seed(0), 2)
     seen = {}
-    orig = policy.loss
+    orig = policy.loss_terms
 
-    def spy(batch, noise=None, t=None, generator=None):
+    def spy(batch, noise=None, t=None, generator=None, **kw):
         seen["noise"], seen["t"] = noise, t
-        return orig(batch, noise=noise, t=t, generator=generator)
+        return orig(batch, noise=noise, t=t, generator=generator, **kw)
 
-    policy.loss = spy
+    policy.loss_terms = spy
     out = ect_pair_loss(policy, batch, torch.Generator().manual_seed(1))
     n, t = seen["noise"], seen["t"]
     assert n.shape == (8, cfg.policy.horizon, 7) and t.shape == (8,)

@@ -25,8 +25,35 @@ import torch
 from torch import nn
 
 from . import flow
-from .config import PolicyConfig
-from .layers import ObservationTokenizer, camera_images, proprio_features
+from .config import CAMERA_KEYS, PolicyConfig
+from .layers import ObservationTokenizer, camera_images, merge_heads, proprio_features, split_heads
+
+
+def repeat_context(ctx: Any, k: int) -> Any:
+    """Tile every tensor of a context (tensor, or nested lists / tuples of tensors, batch
+    first) k times along the batch: row ``j * B + i`` is example i (draw-major)."""
+    if k == 1:
+        return ctx
+    if isinstance(ctx, torch.Tensor):
+        return ctx.repeat(k, *([1] * (ctx.dim() - 1)))
+    if isinstance(ctx, (list, tuple)):
+        return type(ctx)(repeat_context(c, k) for c in ctx)
+    raise TypeError(f"cannot repeat a context of type {type(ctx).__name__}")
+
+
+class AuxReadout(nn.Module):
+    """Auxiliary head: one learned query attends over the conditioning tokens the action
+    model reads (keys / values (B, h, P, d)) and an MLP maps the result to (B, n_out)."""
+
+    def __init__(self, d: int, n_heads: int, n_out: int) -> None:
+        super().__init__()
+        self.n_heads = n_heads
+        self.query = nn.Parameter(torch.randn(1, 1, d) * 0.02)
+        self.mlp = nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, n_out))
+
+    def forward(self, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        q = split_heads(self.query.expand(k.shape[0], -1, -1), self.n_heads)          # (B, h, 1, d)
+        return self.mlp(merge_heads(torch.nn.functional.scaled_dot_product_attention(q, k, v))[:, 0])
 from .normalization import NormStats, Normalizer
 
 
@@ -38,6 +65,7 @@ class FlowMatchingPolicy(nn.Module):
         self.cfg = cfg
         self.normalizer = Normalizer(cfg.action_dim, cfg.proprio_dim)
         self.tokenizer = ObservationTokenizer(cfg)
+        self.aux = AuxReadout(cfg.d_model, cfg.n_heads, cfg.aux_dim) if cfg.aux_dim else None
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -65,6 +93,17 @@ class FlowMatchingPolicy(nn.Module):
         """context from :meth:`encode`; a_t (B, H, A) normalised noisy actions; t (B,) -> (B, H, A)."""
         raise NotImplementedError
 
+    def context_kv(self, context: Any) -> tuple[torch.Tensor, torch.Tensor]:
+        """Keys and values (B, h, P, d) of the conditioning the action model reads (the
+        auxiliary head's input)."""
+        raise NotImplementedError
+
+    def aux_predict(self, context: Any) -> torch.Tensor:
+        """The auxiliary head's prediction (B, aux_dim) from an :meth:`encode` context."""
+        if self.aux is None:
+            raise ValueError("this policy has no auxiliary head (policy.aux_head = 'none')")
+        return self.aux(*self.context_kv(context))
+
     # ------------------------------------------------------------------ training
     def loss(self, batch: dict, noise: torch.Tensor | None = None, t: torch.Tensor | None = None,
              generator: torch.Generator | None = None) -> torch.Tensor:
@@ -76,23 +115,50 @@ class FlowMatchingPolicy(nn.Module):
         velocity error over its H x A entries, or over its real steps only when
         ``cfg.mask_padded`` and the batch has ``action_mask``.
         """
+        return self.loss_terms(batch, noise, t, generator)[0]
+
+    def loss_terms(self, batch: dict, noise: torch.Tensor | None = None, t: torch.Tensor | None = None,
+                   generator: torch.Generator | None = None, draws: int = 1,
+                   aux_target: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(per-example flow loss (B,), per-example auxiliary loss (B,) or None).
+
+        ``draws`` = K > 1 encodes the observation once and evaluates the flow loss at K
+        (noise, time) draws of each example (``noise`` (K*B, H, A) and ``t`` (K*B,),
+        draw-major: row j*B + i is draw j of example i); an example's loss is the mean
+        over its K draws.  ``aux_target`` (B, aux_dim), normalised: the auxiliary head's
+        squared error, mean over its entries, read from the same context.
+        """
         a = self.normalizer.normalize_actions(batch["actions"].float())            # (B, H, A)
         b = a.shape[0]
+        k = int(draws)
+        if k < 1:
+            raise ValueError(f"draws must be >= 1, got {draws}")
         if noise is None:
-            noise = flow.sample_noise(tuple(a.shape), generator)
+            noise = flow.sample_noise((k * b, *a.shape[1:]), generator)
         if t is None:
-            t = flow.sample_time(b, self.cfg.time_beta_alpha, self.cfg.time_s, generator)
+            t = flow.sample_time(k * b, self.cfg.time_beta_alpha, self.cfg.time_s, generator)
         noise = noise.to(a.device, a.dtype)
         t = t.to(a.device, a.dtype)
-        if noise.shape != a.shape or t.shape != (b,):
-            raise ValueError(f"noise must be {tuple(a.shape)} and t ({b},); got {tuple(noise.shape)}, {tuple(t.shape)}")
-        a_t = flow.interpolate(noise, a, t)
-        v = self.velocity(self.encode(batch), a_t, t)
-        err = (v - (a - noise)).pow(2)                                             # (B, H, A)
+        if noise.shape != (k * b, *a.shape[1:]) or t.shape != (k * b,):
+            raise ValueError(f"noise must be {(k * b, *a.shape[1:])} and t ({k * b},); "
+                             f"got {tuple(noise.shape)}, {tuple(t.shape)}")
+        context = self.encode(batch)
+        ak = a if k == 1 else a.repeat(k, 1, 1)                                    # (K*B, H, A)
+        a_t = flow.interpolate(noise, ak, t)
+        v = self.velocity(repeat_context(context, k), a_t, t)
+        err = (v - (ak - noise)).pow(2)                                            # (K*B, H, A)
         if self.cfg.mask_padded and "action_mask" in batch:
             m = batch["action_mask"].to(err.dtype)[..., None]                      # (B, H, 1)
-            return (err * m).sum((1, 2)) / (m.sum((1, 2)) * err.shape[-1]).clamp_min(1.0)
-        return err.mean((1, 2))
+            m = m if k == 1 else m.repeat(k, 1, 1)
+            per = (err * m).sum((1, 2)) / (m.sum((1, 2)) * err.shape[-1]).clamp_min(1.0)
+        else:
+            per = err.mean((1, 2))
+        if k > 1:
+            per = per.view(k, b).mean(0)
+        aux = None
+        if aux_target is not None:
+            aux = (self.aux_predict(context) - aux_target.to(a.device, a.dtype)).pow(2).mean(-1)
+        return per, aux
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
@@ -101,15 +167,29 @@ class FlowMatchingPolicy(nn.Module):
                        normalized: bool = False) -> torch.Tensor:
         """Decode an action chunk (B, H, A) with K Euler steps from a0 ~ N(0, I).
 
-        ``context`` replaces :meth:`encode` (e.g. patched prefix KV).  Returns raw
-        actions clamped to the data's [min, max] unless ``normalized``.
+        ``context`` replaces :meth:`encode` (e.g. patched prefix KV).  With
+        ``cfg.guidance_weight`` w != 1 (and no ``context``), each Euler step uses
+        ``v_u + w (v_c - v_u)``, v_u from the same observation with the agent view blanked.
+        Returns raw actions clamped to the data's [min, max] unless ``normalized``.
         """
+        w = float(self.cfg.guidance_weight)
+        guided = w != 1.0 and context is None
         if context is None:
             context = self.encode(batch)
         b = batch["lang_emb"].shape[0]
         if noise is None:
             noise = flow.sample_noise((b, self.cfg.horizon, self.cfg.action_dim), generator)
         noise = noise.to(self.device)
-        a1 = flow.euler_integrate(lambda a, t: self.velocity(context, a, t), noise,
-                                  num_steps or self.cfg.num_inference_steps)
+        if guided:      # classifier-free guidance on the agent view (module docstring of ectlab.policy.config)
+            blank = dict(batch)
+            blank[CAMERA_KEYS[0]] = torch.zeros_like(batch[CAMERA_KEYS[0]])
+            uncond = self.encode(blank)
+
+            def vel(a, t):
+                vu = self.velocity(uncond, a, t)
+                return vu + w * (self.velocity(context, a, t) - vu)
+        else:
+            def vel(a, t):
+                return self.velocity(context, a, t)
+        a1 = flow.euler_integrate(vel, noise, num_steps or self.cfg.num_inference_steps)
         return a1 if normalized else self.normalizer.unnormalize_actions(a1)

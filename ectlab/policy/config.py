@@ -15,6 +15,8 @@ CAMERA_KEYS = ("agentview_rgb", "eye_in_hand_rgb")
 # columns of the TCP rotation matrix (Zhou et al. 2019; continuous, unlike the quaternion,
 # whose sign flips for a top-down grasp where w is near 0).  Raw values are not normalised.
 PROPRIO_FEATURES = {"ee_pos": 3, "ee_quat": 4, "gripper_qpos": 1, "joint_pos": 6, "ee_rot6d": 6}
+# Auxiliary readout heads (``PolicyConfig.aux_head``) and the width of their targets.
+AUX_HEADS = {"none": 0, "grasp_place": 6}
 
 
 @dataclass(frozen=True)
@@ -42,6 +44,13 @@ class PolicyConfig:
     mask_padded: bool = False       # if True, chunk steps past the end of a demo are excluded from the loss
     proprio_features: tuple[str, ...] = PROPRIO_KEYS  # what the proprio token reads (PROPRIO_FEATURES keys); () = no proprio token input
     vision_coords: bool = False     # CoordConv: append normalised (x, y) pixel-coordinate channels to every camera image
+    vision_keypoints: bool = False  # spatial-softmax keypoints (robomimic / Diffusion Policy): the expected (x, y) of
+                                    # every channel of the last conv map, projected to one extra token per camera
+    aux_head: str = "none"          # auxiliary readout trained beside the flow loss, never an input: "none" or
+                                    # "grasp_place" (the demo's grasp and release TCP positions, 6-d, from its own
+                                    # proprio and gripper command; ectlab.training.aux_targets)
+    guidance_weight: float = 1.0    # classifier-free guidance on the agent view at inference: v = v_u + w (v_c - v_u),
+                                    # v_u decoded with the agent view blanked (train with agent_dropout > 0); 1 = off
 
     def __post_init__(self) -> None:
         if self.arch not in ARCHS:
@@ -54,6 +63,10 @@ class PolicyConfig:
             raise ValueError("policy.image_size must be a multiple of policy.vision_stem")
         if self.vision_feature_size < self.grid:
             raise ValueError(f"vision feature map ({self.vision_feature_size}px) is smaller than grid ({self.grid})")
+        if self.aux_head not in AUX_HEADS:
+            raise ValueError(f"policy.aux_head must be one of {sorted(AUX_HEADS)}, got {self.aux_head!r}")
+        if self.guidance_weight < 0:
+            raise ValueError("policy.guidance_weight must be >= 0")
         if any(c % self.vision_groups for c in self.vision_channels):
             raise ValueError("every policy.vision_channels entry must be divisible by vision_groups")
         object.__setattr__(self, "vision_channels", tuple(int(c) for c in self.vision_channels))
@@ -77,9 +90,19 @@ class PolicyConfig:
         return size
 
     @property
+    def tokens_per_camera(self) -> int:
+        """G*G grid tokens, plus one keypoint token with ``vision_keypoints``."""
+        return self.grid * self.grid + int(self.vision_keypoints)
+
+    @property
+    def aux_dim(self) -> int:
+        """Width of the auxiliary head's target (0: no head)."""
+        return AUX_HEADS[self.aux_head]
+
+    @property
     def num_prefix_tokens(self) -> int:
-        """P = 2 cameras * G*G image tokens + 1 language token + 1 proprio token."""
-        return len(CAMERA_KEYS) * self.grid * self.grid + 2
+        """P = 2 cameras * tokens_per_camera image tokens + 1 language token + 1 proprio token."""
+        return len(CAMERA_KEYS) * self.tokens_per_camera + 2
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

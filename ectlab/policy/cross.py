@@ -88,6 +88,11 @@ class CrossPolicy(FlowMatchingPolicy):
 
     encode = features
 
+    def context_kv(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The feature sequence (B, P, D) split into heads as both keys and values (B, h, P, d)."""
+        kv = split_heads(features, self.cfg.n_heads)
+        return kv, kv
+
     def velocity(self, features: torch.Tensor, a_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """features (B, P, D); a_t (B, H, A); t (B,) -> velocity (B, H, A)."""
         h = a_t.shape[1]

@@ -102,6 +102,9 @@ class VisionEncoder(nn.Module):
         self.convs = nn.Sequential(*layers)
         self.grid = cfg.grid
         self.proj = nn.Linear(c_in, cfg.d_model)
+        self.keypoints = bool(cfg.vision_keypoints)
+        if self.keypoints:                      # spatial softmax: (x, y) per channel -> one token
+            self.kp_proj = nn.Linear(2 * c_in, cfg.d_model)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         x = images.permute(0, 3, 1, 2).float().mul_(1.0 / 127.5).sub_(1.0)      # (B, 3, H, W)
@@ -111,9 +114,23 @@ class VisionEncoder(nn.Module):
             xs = torch.linspace(-1.0, 1.0, w, device=x.device).view(1, 1, 1, w).expand(b, 1, h, w)
             x = torch.cat([x, xs, ys], 1)
         x = self.convs(x)                                                         # (B, C, H', W')
+        kp = spatial_softmax(x) if self.keypoints else None                      # (B, C, 2)
         if x.shape[-1] != self.grid or x.shape[-2] != self.grid:
             x = F.adaptive_avg_pool2d(x, self.grid)                               # (B, C, G, G)
-        return self.proj(x.flatten(2).transpose(1, 2))                           # (B, G*G, D)
+        tok = self.proj(x.flatten(2).transpose(1, 2))                            # (B, G*G, D)
+        if kp is not None:
+            tok = torch.cat([tok, self.kp_proj(kp.flatten(1))[:, None]], 1)      # (B, G*G + 1, D)
+        return tok
+
+
+def spatial_softmax(x: torch.Tensor) -> torch.Tensor:
+    """Feature maps (B, C, H, W) -> expected pixel coordinates (B, C, 2) in [-1, 1] (x, y)
+    of each channel's softmax over its H x W positions (Levine et al. 2016; robomimic)."""
+    b, c, h, w = x.shape
+    p = torch.softmax(x.flatten(2), dim=-1).view(b, c, h, w)
+    xs = torch.linspace(-1.0, 1.0, w, device=x.device, dtype=x.dtype)
+    ys = torch.linspace(-1.0, 1.0, h, device=x.device, dtype=x.dtype)
+    return torch.stack([(p.sum(2) * xs).sum(-1), (p.sum(3) * ys).sum(-1)], dim=-1)
 
 
 class ObservationTokenizer(nn.Module):
@@ -132,7 +149,7 @@ class ObservationTokenizer(nn.Module):
         self.lang_proj = nn.Linear(cfg.lang_dim, cfg.d_model)
         self.proprio_proj = nn.Linear(max(1, cfg.proprio_feature_dim), cfg.d_model)
         self.pos = nn.Parameter(torch.randn(cfg.num_prefix_tokens, cfg.d_model) * 0.02)
-        self.n_img = cfg.grid * cfg.grid
+        self.n_img = cfg.tokens_per_camera
 
     def forward(self, images: list[torch.Tensor], lang: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
         b = lang.shape[0]

@@ -83,6 +83,10 @@ class PrefixPolicy(FlowMatchingPolicy):
 
     encode = prefix_kv
 
+    def context_kv(self, prefix_kv: PrefixKV) -> tuple[torch.Tensor, torch.Tensor]:
+        """The final prefix layer's cache (K, V), each (B, h, P, d): what the last expert layer reads."""
+        return prefix_kv[-1]
+
     def velocity(self, prefix_kv: PrefixKV, a_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """prefix_kv: L x (K, V) (B, h, P, d); a_t: (B, H, A); t: (B,) -> velocity (B, H, A)."""
         if len(prefix_kv) != len(self.expert_layers):

@@ -8,6 +8,8 @@ from ..policy.config import PolicyConfig
 
 MODES = ("standard", "ect_data", "ect_loss", "original_ect_loss")
 PAIRED_MODES = ("ect_loss", "original_ect_loss")   # modes trained with the ECT pair loss
+PAIR_SAMPLING = ("paper", "balanced")
+PAIR_REDUCTION = ("sum", "mean")
 
 
 @dataclass(frozen=True)
@@ -37,6 +39,17 @@ class TrainConfig:
     shift_pad: int = 4                   # random-shift augmentation: pad (replicate) + random crop, pixels; 0 disables
     color_jitter: float = 0.0            # colour / brightness / contrast augmentation strength (0 disables; see augment.color_jitter)
     wrist_dropout: float = 0.0           # probability of blanking the wrist image of a training example (0 disables)
+    agent_dropout: float = 0.0           # probability of blanking the agent view of a training example (classifier-free
+                                         # guidance's unconditional branch, see policy.guidance_weight; 0 disables)
+    early_steps: int = 0                 # first-step focus: examples at timesteps t < early_steps of their demo ...
+    early_weight: float = 1.0            # ... are drawn early_weight times as often (keyframe-focused imitation); 1 = off
+    flow_draws: int = 1                  # (noise, time) draws per encoded observation: the prefix is encoded once and
+                                         # the action model trained on K draws (loss: mean over the draws)
+    aux_weight: float = 0.0              # weight of the auxiliary head's loss (policy.aux_head), added to the flow loss
+    pair_sampling: str = "paper"         # paired modes: "paper" (a pair-index row ~ its source length: an original with
+                                         # k counterparts is drawn k times as often) or "balanced" (every original family
+                                         # at its ECT-data share, (1 + k) x its length, split over its k pairs)
+    pair_reduction: str = "sum"          # paired modes: "sum" (the paper's L + L', 2x the per-example mean) or "mean"
     seed: int = 0                        # master seed: initialisation, sampler, noise / time / augmentation draws
     threads: int = 2                     # torch.set_num_threads
     device: str = "auto"                 # "auto" (CUDA if available), "cpu", "cuda", "cuda:1", ...
@@ -53,6 +66,17 @@ class TrainConfig:
             raise ValueError("steps and batch_size must be >= 1, warmup_steps >= 0")
         if not 0.0 <= self.wrist_dropout < 1.0 or self.color_jitter < 0:
             raise ValueError("wrist_dropout must be in [0, 1) and color_jitter >= 0")
+        if not 0.0 <= self.agent_dropout < 1.0:
+            raise ValueError("agent_dropout must be in [0, 1)")
+        if self.early_steps < 0 or self.early_weight <= 0:
+            raise ValueError("early_steps must be >= 0 and early_weight > 0")
+        if self.flow_draws < 1:
+            raise ValueError("flow_draws must be >= 1")
+        if self.aux_weight < 0 or (self.aux_weight > 0 and self.policy.aux_head == "none"):
+            raise ValueError("aux_weight must be >= 0, and > 0 only with a policy.aux_head")
+        if self.pair_sampling not in PAIR_SAMPLING or self.pair_reduction not in PAIR_REDUCTION:
+            raise ValueError(f"pair_sampling must be one of {PAIR_SAMPLING} and pair_reduction one of "
+                             f"{PAIR_REDUCTION}; got {self.pair_sampling!r}, {self.pair_reduction!r}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError("ema_decay must be in [0, 1)")
         object.__setattr__(self, "original_files", tuple(str(p) for p in self.original_files))

@@ -240,14 +240,15 @@ class DemoDataset:
     # ------------------------------------------------------------------ batches
     def get_batch(self, indices: np.ndarray | torch.Tensor, generator: torch.Generator | None = None,
                   shift_pad: int = 0, color_strength: float = 0.0,
-                  wrist_dropout: float = 0.0) -> dict[str, torch.Tensor]:
+                  wrist_dropout: float = 0.0, agent_dropout: float = 0.0) -> dict[str, torch.Tensor]:
         """Batch dict for example rows ``indices`` (B,) (see :mod:`ectlab.policy.base` for keys).
 
         ``shift_pad > 0`` applies :func:`~ectlab.training.augment.random_shift` to each camera,
         offsets drawn independently per example and camera from ``generator``;
         ``color_strength > 0`` then applies :func:`~ectlab.training.augment.color_jitter`
         (one draw per example, the same for both cameras' scene) and ``wrist_dropout > 0``
-        blanks the wrist image of that share of examples.  Draws happen only for enabled
+        blanks the wrist image of that share of examples, ``agent_dropout > 0`` the agent view
+        (the unconditional branch of classifier-free guidance).  Draws happen only for enabled
         augmentations, so a config without them consumes the generator as before.
         Extra keys: ``index`` (B,) rows, ``instruction_id`` (B,).
         """
@@ -265,6 +266,8 @@ class DemoDataset:
             wr = color_jitter(wr, color_strength, generator)
         if wrist_dropout > 0:
             wr = camera_dropout(wr, wrist_dropout, generator)
+        if agent_dropout > 0:
+            av = camera_dropout(av, agent_dropout, generator)
         chunk = self.chunk_index.index_select(0, idx)                               # (B, Hc)
         instr = self.example_instruction.index_select(0, idx)
         return {

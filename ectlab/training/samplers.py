@@ -22,18 +22,47 @@ PAIR_COLUMNS = ("suite", "task", "instruction", "source_file", "source_demo",
                 "counterpart_file", "counterpart_demo", "transform")
 
 
-class IndependentSampler:
-    """Uniform i.i.d. draws of ``batch_size`` example rows from ``pool`` (rows of a dataset)."""
+def early_weights(t: np.ndarray, early_steps: int, early_weight: float) -> np.ndarray | None:
+    """Per-example sampling weights of the first-step focus: ``early_weight`` for timesteps
+    ``t < early_steps`` of their demo, 1 otherwise; None when the focus is off."""
+    if early_steps <= 0 or early_weight == 1.0:
+        return None
+    return np.where(np.asarray(t) < early_steps, float(early_weight), 1.0)
 
-    def __init__(self, pool: Sequence[int] | np.ndarray, batch_size: int, seed: int) -> None:
+
+def _weighted_draw(rng: np.random.Generator, cum: np.ndarray, n: int) -> np.ndarray:
+    """n i.i.d. indices with P(i) proportional to the increments of ``cum`` (cumulative weights)."""
+    return np.searchsorted(cum, rng.random(n) * cum[-1], side="right")
+
+
+class IndependentSampler:
+    """I.i.d. draws of ``batch_size`` example rows from ``pool`` (rows of a dataset): uniform,
+    or proportional to ``weights`` (aligned with ``pool``; e.g. :func:`early_weights`)."""
+
+    def __init__(self, pool: Sequence[int] | np.ndarray, batch_size: int, seed: int,
+                 weights: np.ndarray | None = None) -> None:
         self.pool = np.asarray(pool, dtype=np.int64)
         if self.pool.size == 0:
             raise ValueError("IndependentSampler: empty pool")
         self.batch_size = int(batch_size)
         self.rng = np.random.Generator(np.random.PCG64(seed))
+        self._cum = None
+        if weights is not None:
+            w = np.asarray(weights, dtype=np.float64)
+            if w.shape != self.pool.shape or (w < 0).any() or w.sum() <= 0:
+                raise ValueError("IndependentSampler: weights must be non-negative, one per pool row, not all 0")
+            self._cum = np.cumsum(w)
+
+    def probabilities(self) -> np.ndarray:
+        """(len(pool),) probability of each pool row per draw."""
+        if self._cum is None:
+            return np.full(self.pool.size, 1.0 / self.pool.size)
+        return np.diff(self._cum, prepend=0.0) / self._cum[-1]
 
     def sample(self) -> np.ndarray:
         """(B,) example rows."""
+        if self._cum is not None:
+            return self.pool[_weighted_draw(self.rng, self._cum, self.batch_size)]
         return self.pool[self.rng.integers(0, self.pool.size, self.batch_size)]
 
     def state_dict(self) -> dict:
@@ -94,7 +123,12 @@ class PairSampler:
     normalised progress (:func:`aligned_timestep`, a linear time warp: first frame to first
     frame, last to last).  Every index row is one element of
     the pair set E, so a source with k counterparts (e.g. mirror_x and mirror_y) is drawn
-    k times as often as a source with one.
+    k times as often as a source with one.  ``balanced=True`` is the balanced-pairs
+    control: a source with k pairs has each of its rows weighted (1 + k) / k, so every
+    original family (source + counterparts) gets its share under independent sampling of
+    the pooled demos (ECT data), (1 + k) x its length.  ``early_steps`` / ``early_weight``:
+    source timesteps t < early_steps are drawn early_weight times as often
+    (:func:`early_weights`).
 
     Optional columns (written by :mod:`ectlab.training.natural_pairs`): ``source_length`` /
     ``counterpart_length`` must equal the loaded demos' lengths (else ``ValueError``: the
@@ -102,7 +136,8 @@ class PairSampler:
     """
 
     def __init__(self, pair_index: pd.DataFrame | str | os.PathLike, dataset: DemoDataset, batch_size: int,
-                 seed: int, missing: str = "error") -> None:
+                 seed: int, missing: str = "error", balanced: bool = False, early_steps: int = 0,
+                 early_weight: float = 1.0) -> None:
         if batch_size % 2:
             raise ValueError(f"PairSampler needs an even batch size, got {batch_size}")
         df = pair_index if isinstance(pair_index, pd.DataFrame) else read_pair_index(pair_index)
@@ -134,10 +169,29 @@ class PairSampler:
         self.cp_len = dataset.demo_length[self.cp_demo]
         self._cum = np.cumsum(self.src_len)
         self.rng = np.random.Generator(np.random.PCG64(seed))
+        self.balanced = bool(balanced)
+        self._wcum = None
+        if self.balanced or early_weights(np.zeros(1), early_steps, early_weight) is not None:
+            # a flat table over (pair, source timestep) with weight row_w x early weight
+            inv = np.unique(self.src_demo, return_inverse=True)[1]
+            k = np.bincount(inv)[inv].astype(np.float64)                   # pairs of each row's source
+            row_w = (1.0 + k) / k if self.balanced else np.ones(self.num_pairs)
+            self._flat_pair = np.repeat(np.arange(self.num_pairs), self.src_len)
+            self._flat_t = np.arange(int(self._cum[-1])) - np.repeat(self._cum - self.src_len, self.src_len)
+            ew = early_weights(self._flat_t, early_steps, early_weight)
+            w = row_w[self._flat_pair] * (1.0 if ew is None else ew)
+            self._wcum = np.cumsum(w)
 
     @property
     def num_pairs(self) -> int:
         return int(self.src_demo.size)
+
+    def pair_probabilities(self) -> np.ndarray:
+        """(num_pairs,) probability that a drawn pair is each index row."""
+        if self._wcum is None:
+            return self.src_len / self.src_len.sum()
+        w = np.diff(self._wcum, prepend=0.0)
+        return np.bincount(self._flat_pair, weights=w, minlength=self.num_pairs) / self._wcum[-1]
 
     def demos_used(self) -> np.ndarray:
         """Sorted unique demo indices that appear in some pair."""
@@ -146,9 +200,13 @@ class PairSampler:
     def sample_pairs(self) -> tuple[np.ndarray, np.ndarray]:
         """(source rows (B/2,), counterpart rows (B/2,))."""
         n = self.batch_size // 2
-        u = self.rng.integers(0, int(self._cum[-1]), n)
-        p = np.searchsorted(self._cum, u, side="right")
-        t_src = u - (self._cum[p] - self.src_len[p])
+        if self._wcum is not None:
+            f = _weighted_draw(self.rng, self._wcum, n)
+            p, t_src = self._flat_pair[f], self._flat_t[f]
+        else:
+            u = self.rng.integers(0, int(self._cum[-1]), n)
+            p = np.searchsorted(self._cum, u, side="right")
+            t_src = u - (self._cum[p] - self.src_len[p])
         t_cp = aligned_timestep(t_src, self.src_len[p], self.cp_len[p])
         ds = self.dataset
         return ds.demo_start[self.src_demo[p]] + t_src, ds.demo_start[self.cp_demo[p]] + t_cp
