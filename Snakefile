@@ -53,6 +53,8 @@ rule all:
         "results/counterparts/pair_index.csv",
         "results/tables/counterpart_yield.csv",
         "results/tables/counterpart_yield.md",
+        "results/tables/counterpart_separability.csv",
+        "results/tables/counterpart_separability.md",
         "results/figures/conditional_support.png",
         "results/figures/counterpart_filmstrip.png",
         all_model_paths(),

@@ -45,6 +45,7 @@ def test_every_output_exists(smoke_run):
     r = smoke_run / "results"
     for p in ["tables/demo_stats.csv", "tables/demo_stats.md", "figures/scenes.png",
               "counterparts/pair_index.csv", "tables/counterpart_yield.csv", "tables/counterpart_yield.md",
+              "tables/counterpart_separability.csv", "tables/counterpart_separability.md",
               "figures/conditional_support.png", "figures/counterpart_filmstrip.png",
               "language/embeddings.npz", "subsets/subsets.json", "figures/training_curves.png",
               "tables/oracle_check.csv", "tables/oracle_check.md",

@@ -316,3 +316,25 @@ def test_lever_switches_validate():
     cfg["training"]["recipe"]["train"]["pair_sampling"] = "uniform"
     with pytest.raises(Exception, match="pair_sampling"):
         validate_config(cfg)
+
+
+# ----------------------------------------------------------------------------- separability of constructions
+def test_separability_tells_a_visible_mirror_from_an_invisible_one():
+    from ectlab.separability import frame_features, separability_rows
+    rng = np.random.default_rng(0)
+    frames, rows = {}, []
+    for i in range(10):
+        img = rng.integers(0, 30, (32, 32, 3), dtype=np.uint8)
+        x, y = rng.integers(4, 10, 2)
+        img[y:y + 4, x:x + 4] = 255                                # an object on the left half
+        frames[("o", f"d{i}")] = img
+        frames[("m", f"d{i}")] = img[:, ::-1].copy()               # visible: mirrored left-right
+        frames[("s", f"d{i}")] = img.copy()                        # invisible: the same frame
+        for tr, f in (("mirror_y", "m"), ("same", "s")):
+            rows.append({"suite": "spatial", "task": "t", "source_file": "o", "source_demo": f"d{i}",
+                         "counterpart_file": f, "counterpart_demo": f"d{i}", "transform": tr})
+    out = separability_rows(pd.DataFrame(rows), read=lambda f, d: frames[(f, d)]).set_index("branch")
+    assert out.loc["mirror_y", "recall"] == 1.0 and out.loc["mirror_y", "between_within"] > 1.0
+    assert out.loc["same", "between_within"] == 0.0
+    assert out.loc["same", "recall"] + out.loc["original", "recall"] <= 1.0 + 1e-9   # cannot tell them apart
+    assert frame_features(np.zeros((2, 40, 40, 3), np.uint8)).shape == (2, 16 * 16 * 3)

@@ -18,7 +18,7 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = shutil.which("snakemake", path=str(Path(sys.executable).parent))
 RULES = ["demos", "demo_stats", "scenes_figure", "counterparts", "pair_index", "counterpart_yield",
-         "conditional_support_figure", "counterpart_filmstrip", "embed_instructions", "data_subsets", "train",
+         "counterpart_separability", "conditional_support_figure", "counterpart_filmstrip", "embed_instructions", "data_subsets", "train",
          "training_curves", "validation_table", "eval_episodes", "oracle_suite", "oracle_check", "evaluate",
          "evaluate_replay", "labels", "label_table", "all"]
 N_SUITES = 4

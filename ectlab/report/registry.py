@@ -86,6 +86,7 @@ _LIST = [
     _figure("scenes", 1, "scenes_figure", "ectlab.figures:scenes_figure"),
     # ---- stage 2: counterparts
     _table("counterpart_yield", 2, "counterpart_yield", "ectlab.counterparts:yield_table"),
+    _table("counterpart_separability", 2, "counterpart_separability", "ectlab.separability:separability_table"),
     _figure("conditional_support", 2, "conditional_support_figure", "ectlab.figures:conditional_support_figure"),
     _figure("counterpart_filmstrip", 2, "counterpart_filmstrip", "ectlab.figures:counterpart_filmstrip"),
     # ---- stage 3: training

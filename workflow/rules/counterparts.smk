@@ -76,6 +76,22 @@ rule counterpart_yield:
         "../scripts/counterpart_yield.py"
 
 
+rule counterpart_separability:
+    """Visual separability of each construction: a pixel classifier's cross-validated recall
+    of the branch from the t = 0 agent view, and the between / within pixel-distance ratio."""
+    input:
+        rules.pair_index.output,
+    output:
+        **outputs("counterpart_separability"),
+    log:
+        "results/logs/counterpart_separability.log",
+    params:
+        code=code("counterpart_separability.py"),
+        alpha=config["stats"]["alpha"],
+    script:
+        "../scripts/counterpart_separability.py"
+
+
 rule conditional_support_figure:
     """Mean lateral action of originals vs y-mirror counterparts (paper Fig. conditional_support)."""
     input:
@@ -112,5 +128,6 @@ rule counterparts_all:
     input:
         rules.pair_index.output,
         rules.counterpart_yield.output,
+        rules.counterpart_separability.output,
         rules.conditional_support_figure.output,
         rules.counterpart_filmstrip.output,

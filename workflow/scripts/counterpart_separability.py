@@ -1,0 +1,11 @@
+"""Snakemake script for rule `counterpart_separability`: can the t = 0 agent view tell each
+construction's branch from the original's? (CSV + Markdown)."""
+
+from ectlab.job import job
+
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+
+from ectlab.separability import separability_table  # noqa: E402
+from ectlab.tables import write_frame  # noqa: E402
+
+write_frame(separability_table(snakemake.input[0], alpha=snakemake.params.alpha), **snakemake.output)
