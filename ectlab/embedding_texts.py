@@ -1,8 +1,12 @@
 """The texts the frozen language model embeds: every instruction string a stage delivers to
 a policy (the configured tasks' training instructions and the stored evaluation episodes'
-delivered texts), for the ``embed_instructions`` rule."""
+delivered texts), for the ``embed_instructions`` rule.  It reads episode files through the
+I/O layer (:func:`ectlab.io.delivered_texts`), not through :mod:`ectlab.eval`, so that the
+rule's code digest, and with it every model trained on the embeddings, does not change
+with the evaluation code."""
 from __future__ import annotations
 
+from .io import delivered_texts
 from .tasks.suites import load_suite
 
 
@@ -19,6 +23,5 @@ def all_instructions(suites, tasks_per_suite, episode_files=()) -> list[str]:
     (paraphrases of the ``sem`` cell, new instructions of the ``task`` cell)."""
     texts = set(configured_training_instructions(suites, tasks_per_suite))
     if episode_files:
-        from .eval.pipeline import delivered_texts
         texts |= set(delivered_texts(episode_files))
     return sorted(texts)

@@ -81,3 +81,20 @@ def test_old_import_paths_are_the_io_layer():
     assert demos.demo_names is io.demo_names and demos.load_scene is io.load_scene
     assert cells.open_episode_file is io.open_episode_file and cells.EpisodeFileError is io.EpisodeFileError
     assert dataset.demo_sort_key is io.demo_sort_key and replay.scene_layout is io.scene_layout
+
+
+def test_delivered_texts_are_the_stored_episodes_instructions(tmp_path):
+    """The I/O layer's reading of the delivered texts (what the embedding stage embeds) is
+    the Episode records' ``instruction``, for cells that deliver other wording too."""
+    from ectlab.eval import pipeline
+    from ectlab.eval.cells import load_episodes, make_episodes, save_episodes
+    files = []
+    for cell in ("id", "sem", "task"):
+        files.append(save_episodes(tmp_path / f"{cell}.hdf5", make_episodes("goal", "goal_01", cell, 2, 0,
+                                                                            image_size=32)))
+    want = sorted({e.instruction for p in files for e in load_episodes(p)})
+    assert io.delivered_texts(files) == want and len(want) >= 3
+    assert io.delivered_texts([]) == []
+    assert pipeline.delivered_texts is io.delivered_texts                  # the old import path still works
+    with pytest.raises(io.EpisodeFileError, match="not found"):
+        io.delivered_texts([tmp_path / "missing.hdf5"])

@@ -4,14 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..io import delivered_texts  # noqa: F401  (re-exported: it lives in the I/O layer)
 from .cells import load_episodes
 from .oracle import run_oracle
 from .rollout import FlowPolicyAdapter, RolloutConfig, evaluate, load_policy_checked, write_records
-
-
-def delivered_texts(episode_files) -> list[str]:
-    """Every instruction text the stored episodes deliver to a policy."""
-    return sorted({e.instruction for p in episode_files for e in load_episodes(p)})
 
 
 def oracle_rows(episode_files) -> list[dict]:

@@ -5,7 +5,8 @@ here, so that the file knowledge lives in one place.
 * :mod:`.demos`     demo and counterpart files (robomimic layout, ``ectlab.demos``):
                     opening with named errors, demo names in natural order, scenes and layouts;
 * :mod:`.episodes`  evaluation-episode files (``ectlab.eval.cells.save_episodes``): opening
-                    with named errors, episode names, the planar layout of a stored scene.
+                    with named errors, episode names, the planar layout of a stored scene,
+                    the instruction texts the stored episodes deliver.
 
 A missing, truncated, corrupt or foreign file raises :class:`DemoFileError` /
 :class:`EpisodeFileError` whose message names the path.  The module is light: it imports
@@ -14,8 +15,8 @@ h5py and the standard library only (the simulator's ``Scene`` lazily, in :func:`
 from .attrs import as_str, json_attr
 from .demos import (DemoFileError, demo_layout, demo_names, demo_sort_key, iter_demos, load_scene,
                     open_counterpart_file, open_demo_file)
-from .episodes import EpisodeFileError, episode_names, open_episode_file, scene_layout
+from .episodes import EpisodeFileError, delivered_texts, episode_names, open_episode_file, scene_layout
 
 __all__ = ["as_str", "json_attr", "DemoFileError", "demo_layout", "demo_names", "demo_sort_key", "iter_demos",
            "load_scene", "open_counterpart_file", "open_demo_file", "EpisodeFileError", "episode_names",
-           "open_episode_file", "scene_layout"]
+           "open_episode_file", "scene_layout", "delivered_texts"]

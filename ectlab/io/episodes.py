@@ -6,10 +6,13 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from typing import Iterable
 
 import h5py
 
-__all__ = ["EpisodeFileError", "open_episode_file", "episode_names", "scene_layout"]
+from .attrs import as_str
+
+__all__ = ["EpisodeFileError", "open_episode_file", "episode_names", "scene_layout", "delivered_texts"]
 
 KIND = "ectlab_eval_episodes"
 
@@ -44,3 +47,16 @@ def scene_layout(scene_json: str | bytes) -> dict[str, list[float]]:
     d = json.loads(scene_json)
     return {x["name"]: [float(x["pos"][0]), float(x["pos"][1]), float(x.get("yaw", 0.0))]
             for x in (*d["fixtures"], *d["objects"])}
+
+
+def delivered_texts(episode_files: Iterable[str | os.PathLike]) -> list[str]:
+    """Every instruction text the stored episodes deliver to a policy (each episode's
+    ``instruction`` attribute, :attr:`ectlab.eval.cells.Episode.instruction`), sorted and
+    unique.  Reads the attribute only (no scene, no simulator, no evaluation code), so the
+    embedding stage that calls it does not depend on :mod:`ectlab.eval`."""
+    texts: set[str] = set()
+    for p in episode_files:
+        with open_episode_file(p) as f:
+            for name in episode_names(f):
+                texts.add(as_str(f["episodes"][name].attrs["instruction"]))
+    return sorted(texts)
