@@ -55,11 +55,11 @@ def in_workspace(scene) -> bool:
 
 def scene_invalid_reason(scene, goals=()) -> str | None:
     """Why a transformed scene cannot be a counterpart's initial scene (None if it can):
-    the evaluation scenes' validity check (:func:`ectlab.eval.cells.invalid_reason`:
+    the evaluation scenes' validity check (:func:`ectlab.tasks.validity.invalid_reason`:
     fixtures on the table, no overlaps, a cabinet that can be opened, a clear drawer
     path, pushes the arm can reach), except that objects may lie up to
     ``WORKSPACE_MARGIN`` beyond the workspace (shifted families need the room)."""
-    from .eval.cells import invalid_reason
+    from .tasks.validity import invalid_reason
     if not in_workspace(scene):
         return "transformed scene leaves the workspace"
     reason = invalid_reason(scene, goals)

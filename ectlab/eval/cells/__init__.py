@@ -46,7 +46,8 @@ The package, one room a module (every public name is re-exported here):
   the protocols, :class:`Perturbed` and :class:`CellError`;
 * :mod:`.episode` -- the :class:`Episode` record and :func:`delivered_instruction`;
 * :mod:`.validity` -- validity geometry: :func:`invalid_reason`, footprints, the drawer's
-  sweep, :func:`with_pos`;
+  sweep, :func:`with_pos` (defined in :mod:`ectlab.tasks.validity`, shared with the
+  counterpart stage);
 * :mod:`.demonstrated` -- what training demonstrates (every task's instruction, scene
   families and their instruction / goal pairs);
 * :mod:`.nuisance` -- the ``id``, ``sem``, ``obj`` and ``env`` cells;

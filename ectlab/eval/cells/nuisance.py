@@ -10,10 +10,10 @@ import numpy as np
 
 from ...sim import assets
 from ...sim.scene import Environment, Scene
+from ...tasks.validity import invalid_reason
 from .. import instruction_grammar as lang
 from .demonstrated import all_task_instructions
 from .registry import CellError, Perturbed
-from .validity import invalid_reason
 
 SCALE_RANGE = (0.85, 1.15)
 LIGHT_RANGE = (0.45, 1.1)

@@ -8,9 +8,9 @@ import numpy as np
 
 from ...sim.scene import Scene
 from ...tasks.spec import TaskSpec
+from ...tasks.validity import invalid_reason, with_pos
 from .. import instruction_grammar as lang
 from .registry import CellError, Perturbed
-from .validity import invalid_reason, with_pos
 
 SWAP_MIN_CHANGE = 0.08      # m: a swap must move a goal-relevant item at least this far
 SPATIAL_MARGIN = 0.04       # m: a relation must pick its referent by at least this score gap
