@@ -70,7 +70,11 @@ def test_record_has_every_field(episodes, tmp_path):
 
 
 def test_vectorized_and_sequential_records_identical(episodes, monkeypatch, capsys):
-    """Also: progress reports (seq: one line per episode, vec: off) change no record."""
+    """Also: progress reports (seq: one line per episode, vec: off) change no record.
+    Bit-identical across batchings is a fair claim here: ScriptedPolicy computes every row
+    on its own (elementwise numpy, no matmul over the batch), so only the runner's batching
+    is under test.  A learned policy's rollouts of one episode in different batches agree to
+    float precision only (tests/test_mech.py::test_run_injection_and_its_table)."""
     cfg = dict(horizon=30, settle_steps=2, n_exec=5)
     monkeypatch.setenv("ECTLAB_PROGRESS", "1")
     monkeypatch.setenv("ECTLAB_PROGRESS_INTERVAL", "0")

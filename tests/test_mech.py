@@ -19,6 +19,15 @@ TINY = dict(image_size=32, horizon=4, d_model=32, n_heads=2, n_prefix_layers=2, 
             vision_stem=2, vision_channels=(8, 16), vision_groups=4, grid=2, num_inference_steps=3)
 TASKS = ["goal_01", "goal_02", "goal_03"]
 SETTLE = 3
+#: a rollout's discrete outcomes: what two rollouts of one episode whose policy calls were
+#: batched differently must share exactly
+OUTCOMES = ("success", "goal_status", "source_success", "steps", "first_success_step", "first_grasp_object",
+            "final_places")
+#: ... and how far their trajectories (metres) may differ: the float32 policy's last-bit
+#: differences (batch-dependent summation order) feed back through the closed loop; over the
+#: 8 steps of test_run_injection_and_its_table they reach ~1e-6 m (1e-9 after the first
+#: chunk), so 0.1 mm leaves a margin of 100
+TRAJ_ATOL = 1e-4
 
 
 def tiny_policy(arch: str):
@@ -297,7 +306,9 @@ def test_injecting_the_own_cache_equals_the_control_rollout(policy, episodes, ta
                                                   lang([ep.instruction])))
     ad = injection.InjectionAdapter(policy, {pair[1].key: other}, embeddings=table, seed=3)
     mixed = evaluate(ad, pair, several)
-    assert mixed[0] == base[0]                                  # the untouched row, step for step
+    # the untouched row, bit for bit: a fair claim here, since both runs decode the same
+    # two-row batch at every call (the injected row, too, runs all 6 calls)
+    assert mixed[0] == base[0]
     assert mixed[1]["traj"] != base[1]["traj"]                   # the injected row moves differently
     assert ad.injected_calls == {pair[1].key: base[1]["n_policy_calls"]} == {pair[1].key: 6}
 
@@ -344,12 +355,17 @@ def test_run_injection_and_its_table(episodes, table):
     inj = [r for r in recs if r["condition"] == "injected"]
     assert all(r["injected_calls"] == 0 for r in ctrl) and all(r["injected_calls"] == r["n_policy_calls"] for r in inj)
     assert {r["cell"] for r in inj} == {"inject:goal_02", "inject:goal_03", "inject:goal_01"}
-    # the controls are exactly the ordinary rollouts of the id episodes (same noise, same runner)
+    # the controls are the ordinary rollouts of the id episodes (same noise, same runner):
+    # the same outcomes, and the same trajectories to float precision -- not bit for bit,
+    # since the controls' policy calls share a batch with injected rollouts, and a batched
+    # matmul's summation order (so the last bits of an action) depends on the batch
     plain = evaluate(FlowPolicyAdapter(policy, embeddings=table, seed=0), [r for t in TASKS for r in episodes[t]], cfg,
                      model_info={"arch": "prefix", "method": "standard", "scale": 100, "seed": 0})
     by_key = {(r["task"], r["episode"]): r for r in plain}
     for r in ctrl:
-        assert r["traj"] == by_key[(r["task"], r["episode"])]["traj"]
+        p = by_key[(r["task"], r["episode"])]
+        assert {k: r[k] for k in OUTCOMES} == {k: p[k] for k in OUTCOMES}
+        assert np.allclose(r["traj"], p["traj"], rtol=0, atol=TRAJ_ATOL)
     out = injection.pair_outcomes(recs, pairs, "goal")
     assert len(out) == 3 * 2 * 2
     assert np.allclose(out.target_shift, out.d_source - out.d_target)
