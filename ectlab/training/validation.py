@@ -26,7 +26,24 @@ key ``heldout``, never trained on) plus the kept counterparts of those held-out 
                         agent-view tokens at t = 0 to the planar (x, y) of every object
                         and fixture of the scene, fitted per task on the training demos'
                         (and their counterparts') first frames, evaluated on the
-                        held-out families; mean Euclidean error in cm.
+                        held-out families; mean Euclidean error in cm;
+* ``branch_acc_t0``     the first-step choice: branch accuracy of the t = 0 decodes only
+                        (the same decodes and nearest-translation rule as ``branch_acc``;
+                        before the arm moves only the agent view tells the branches
+                        apart), with its Wilson 95% interval ``branch_acc_t0_ci``
+                        ``[lo, hi]``, per transform (``branch_acc_t0_by_transform``) and
+                        the decode count ``n_branch_decodes_t0``;
+* ``t0_*``              the noise-decided share: every member (scene) of every family is
+                        decoded at t = 0 from ``N_NOISE_DRAWS`` independent noise draws
+                        (seeded by the validation seed and the scene's index in the
+                        validation set, so independent of how decodes are batched), each
+                        draw classified by the nearest recorded translation among the
+                        family's members.  ``t0_own_share``: mean over scenes of the share
+                        of draws on the scene's own branch; every scene falls in exactly
+                        one of ``t0_confident_right`` (all draws on its own branch),
+                        ``t0_confident_wrong`` (all draws on one other branch) and
+                        ``t0_split_share`` (draws on more than one branch: the sampled
+                        noise decides), shares of ``n_t0_scenes`` scenes summing to 1.
 
 Shapes: decoded and recorded chunks are (n, H, A); translations (n, 3).
 """
@@ -43,11 +60,14 @@ import torch
 from ..io import as_str, json_attr, open_demo_file
 from ..policy.config import CAMERA_KEYS
 from ..seeding import derive_seed
+from ..stats import wilson
 from .dataset import DemoDataset, path_key
 
 PROBE_TIMES = (0, 8, 16)        # timesteps at which every family member is decoded
 RIDGE_LAMBDA = 10.0             # ridge penalty of the vision probe (on standardised tokens)
 MAX_LOSS_EXAMPLES = 512         # held-out timesteps scored for loss / open-loop error
+N_NOISE_DRAWS = 16              # noise draws per scene of the t = 0 noise-decided share
+MAX_DECODE_BATCH = 512          # rows per policy call of the multi-draw decodes
 
 
 @dataclass
@@ -165,6 +185,11 @@ def decode_chunks(policy, batch: dict, seed: int) -> torch.Tensor:
     return policy.sample_actions(batch, noise=noise)
 
 
+def _translation(chunks: torch.Tensor) -> torch.Tensor:
+    """(n, H, A) chunks -> (n, 3) summed translation, float64 on CPU."""
+    return chunks[:, :, :3].sum(1).double().cpu()
+
+
 def rows_batch(ds: DemoDataset, rows: np.ndarray) -> dict:
     """The policy-input batch of example ``rows`` (B,) of ``ds``, without augmentation."""
     batch = ds.get_batch(rows)
@@ -219,6 +244,7 @@ def validate(policy, vs: ValidationSet, seed: int = 0, probe_times: Sequence[int
     out["n_families"] = len(fams)
     if fams:
         correct, by_tr, follow, follow0 = [], {}, [], []
+        correct0, by_tr0 = [], {}
         for fam in fams:
             for t in probe_times:
                 if any(t >= ds.demo_length[m] for m in fam.members):
@@ -232,6 +258,9 @@ def validate(policy, vs: ValidationSet, seed: int = 0, probe_times: Sequence[int
                     ok = bool(nearest[j] == j)
                     correct.append(ok)
                     by_tr.setdefault(tr, []).append(ok)
+                    if t == 0:
+                        correct0.append(ok)
+                        by_tr0.setdefault(tr, []).append(ok)
                 # agent view of member j replaced by member (j + s) % k, every shift s
                 k = len(fam.members)
                 for s in range(1, k):
@@ -248,10 +277,97 @@ def validate(policy, vs: ValidationSet, seed: int = 0, probe_times: Sequence[int
         out["image_follow"] = float(np.mean(follow)) if follow else None
         out["image_follow_t0"] = float(np.mean(follow0)) if follow0 else None
         out["n_branch_decodes"] = len(correct)
+        # ---- the first-step choice: t = 0 branch accuracy and the noise-decided share
+        if 0 not in probe_times:
+            for fam in fams:
+                b = rows_batch(ds, np.array([ds.example_index(m, 0) for m in fam.members]))
+                nearest = torch.cdist(_translation(decode_chunks(policy, b, seed)),
+                                      _translation(b["actions"])).argmin(1).numpy()
+                for j, tr in enumerate(fam.transforms):
+                    correct0.append(bool(nearest[j] == j))
+                    by_tr0.setdefault(tr, []).append(correct0[-1])
+        out.update(_t0_branch_acc(correct0, by_tr0))
+        out.update(noise_decided_t0(policy, ds, fams, seed))
     # ---- vision probe
     if vs.probe_train is not None:
         out["probe_cm"] = _vision_probe(policy, vs)
     return out
+
+
+def _t0_branch_acc(correct0: Sequence[bool], by_tr0: Mapping[str, Sequence[bool]]) -> dict:
+    if not correct0:
+        return {"branch_acc_t0": None, "branch_acc_t0_ci": None, "branch_acc_t0_by_transform": {},
+                "n_branch_decodes_t0": 0}
+    p, lo, hi = wilson(int(np.sum(correct0)), len(correct0))
+    return {"branch_acc_t0": p, "branch_acc_t0_ci": [lo, hi],
+            "branch_acc_t0_by_transform": {k: float(np.mean(v)) for k, v in sorted(by_tr0.items())},
+            "n_branch_decodes_t0": len(correct0)}
+
+
+def _repeat_rows(ctx, n: int):
+    """Every tensor of a (nested list / tuple / dict) context repeated ``n`` times along dim 0,
+    row by row (the layout of ``np.repeat``)."""
+    if isinstance(ctx, torch.Tensor):
+        return ctx.repeat_interleave(n, 0)
+    if isinstance(ctx, Mapping):
+        return {k: _repeat_rows(v, n) for k, v in ctx.items()}
+    if isinstance(ctx, (list, tuple)):
+        return type(ctx)(_repeat_rows(v, n) for v in ctx)
+    raise TypeError(f"cannot repeat a policy context of type {type(ctx).__name__}")
+
+
+def _to(batch: dict, device) -> dict:
+    return {k: v.to(device) for k, v in batch.items()}
+
+
+def scene_noise(seed: int, scene: int, n_draws: int, horizon: int, action_dim: int) -> torch.Tensor:
+    """(n_draws, H, A) standard-normal noise of one scene: seeded by ``seed`` and the scene's
+    index only, so a scene gets the same draws whatever else is decoded with it."""
+    g = torch.Generator().manual_seed(derive_seed(seed, "validation_t0_draws", int(scene)))
+    return torch.randn(n_draws, horizon, action_dim, generator=g)
+
+
+@torch.no_grad()
+def noise_decided_t0(policy, ds: DemoDataset, fams: Sequence[Family], seed: int = 0,
+                     n_draws: int = N_NOISE_DRAWS, max_batch: int = MAX_DECODE_BATCH) -> dict:
+    """The ``t0_*`` metrics of the module docstring: every member of every family in
+    ``fams`` (families of at least two members) decoded at t = 0 from ``n_draws`` noise
+    draws (:func:`scene_noise`, scene = the member's demo index in ``ds``), in calls of at
+    most ``max_batch`` rows."""
+    scenes = [(fi, j, m) for fi, fam in enumerate(fams) for j, m in enumerate(fam.members)]
+    if not scenes:
+        return {"t0_own_share": None, "t0_split_share": None, "t0_confident_right": None,
+                "t0_confident_wrong": None, "n_t0_scenes": 0}
+    h, a = policy.cfg.horizon, policy.cfg.action_dim
+    rows = np.array([ds.example_index(m, 0) for _, _, m in scenes])
+    noise = torch.cat([scene_noise(seed, m, n_draws, h, a) for _, _, m in scenes])      # (S * n, H, A)
+    per = max(1, max_batch // n_draws)                  # scenes per policy call
+    dec = []
+    for s0 in range(0, len(scenes), per):
+        z = noise[s0 * n_draws:(s0 + per) * n_draws]
+        if hasattr(policy, "encode"):          # encode each scene once, its context repeated per draw
+            b = rows_batch(ds, rows[s0:s0 + per])
+            ctx = _repeat_rows(policy.encode(_to(b, policy.device)), n_draws)
+            a = policy.sample_actions({"lang_emb": b["lang_emb"].repeat_interleave(n_draws, 0)}, noise=z, context=ctx)
+        else:
+            a = policy.sample_actions(rows_batch(ds, np.repeat(rows[s0:s0 + per], n_draws)), noise=z)
+        dec.append(_translation(a))
+    dec = torch.cat(dec).view(len(scenes), n_draws, 3)                                 # (S, n, 3)
+    gt = {fi: _translation(ds.actions[ds.chunk_index[torch.as_tensor(
+        [ds.example_index(m, 0) for m in fam.members])]]) for fi, fam in enumerate(fams)}
+    own, right, wrong, split = [], 0, 0, 0
+    for s, (fi, j, _) in enumerate(scenes):
+        near = torch.cdist(dec[s], gt[fi]).argmin(1).numpy()                          # (n,)
+        own.append(float(np.mean(near == j)))
+        if len(set(near.tolist())) > 1:
+            split += 1
+        elif near[0] == j:
+            right += 1
+        else:
+            wrong += 1
+    n = len(scenes)
+    return {"t0_own_share": float(np.mean(own)), "t0_split_share": split / n, "t0_confident_right": right / n,
+            "t0_confident_wrong": wrong / n, "n_t0_scenes": n}
 
 
 def _vision_probe(policy, vs: ValidationSet) -> float | None:
@@ -290,7 +406,8 @@ def heldout_from_subsets(subsets: str | Mapping, files: Sequence[str]) -> list[l
 
 # ----------------------------------------------------------------------------- tables / figures
 VALIDATION_COLUMNS = ("heldout_loss", "chunk_mse", "first_mse", "branch_acc", "image_follow", "image_follow_t0",
-                      "probe_cm")
+                      "probe_cm", "branch_acc_t0", "branch_acc_t0_lo", "branch_acc_t0_hi", "t0_own_share",
+                      "t0_split_share", "t0_confident_wrong")
 
 
 def _model_id(path: str) -> dict:
@@ -302,8 +419,9 @@ def _model_id(path: str) -> dict:
 
 def validation_table(paths: Sequence[str]):
     """One row per model: the final validation row (every metric of :func:`validate`, and
-    branch accuracy per transform as ``branch_acc_<transform>``).  A missing or unreadable
-    file raises ``ValueError`` naming it."""
+    branch accuracy per transform as ``branch_acc_<transform>``; the Wilson interval of
+    ``branch_acc_t0`` as ``branch_acc_t0_lo`` / ``_hi``; metrics a file predates are None).
+    A missing or unreadable file raises ``ValueError`` naming it."""
     import pandas as pd
     rows = []
     for p in paths:
@@ -313,7 +431,9 @@ def validation_table(paths: Sequence[str]):
         except (OSError, ValueError, IndexError, KeyError) as e:
             raise ValueError(f"{p}: not a validation file ({type(e).__name__}: {e})") from e
         row = {**_model_id(p), "step": last["step"]}
-        row.update({k: last.get(k) for k in VALIDATION_COLUMNS})
+        ci = last.get("branch_acc_t0_ci") or (None, None)
+        flat = {**last, "branch_acc_t0_lo": ci[0], "branch_acc_t0_hi": ci[1]}
+        row.update({k: flat.get(k) for k in VALIDATION_COLUMNS})
         for tr, v in (last.get("branch_acc_by_transform") or {}).items():
             row[f"branch_acc_{tr}"] = v
         rows.append(row)
@@ -325,7 +445,8 @@ def validation_table(paths: Sequence[str]):
 
 
 def validation_figure(paths: Sequence[str], out_png: str) -> None:
-    """Held-out loss, branch accuracy and image reliance against updates, one line per model."""
+    """Held-out loss, branch accuracy (dotted, crosses: at t = 0 only) and image reliance
+    against updates, one line per model."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -344,7 +465,12 @@ def validation_figure(paths: Sequence[str], out_png: str) -> None:
                 ax.plot(steps, [np.nan if y is None else y for y in ys], style, marker=".", lw=0.9,
                         color=colors.get(m["method"], "k"),
                         label=f"{m['arch']} {m['method']} s{m['scale']} seed{m['seed']}")
-    for ax, title in zip(axes, ("held-out flow-matching loss", "branch accuracy (held-out families)",
+        ys = [r.get("branch_acc_t0") for r in hist]
+        if any(y is not None for y in ys):
+            axes[1].plot(steps, [np.nan if y is None else y for y in ys], ":", marker="x", ms=3, lw=0.9,
+                         color=colors.get(m["method"], "k"))
+    for ax, title in zip(axes, ("held-out flow-matching loss",
+                                "branch accuracy (held-out families;\ndotted, x: at t = 0 only)",
                                 "image reliance (agent view swapped)")):
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("update", fontsize=8)
