@@ -83,7 +83,9 @@ def results_section(results: str | Path, wall_minutes: float | None = None, comm
     if (tables / "validation.md").exists():
         parts.append("**Offline validation** (`results/tables/validation.md`; final EMA weights on the held-out "
                      "demos and their counterparts: held-out loss, open-loop chunk error, branch accuracy, "
-                     "image reliance, vision probe in cm):\n\n" + _read(tables / "validation.md"))
+                     "image reliance, vision probe in cm; the first step: branch accuracy at t = 0 with its "
+                     "Wilson interval, and over 16 noise draws per scene the own-branch share and the shares "
+                     "of scenes split between branches / confidently wrong):\n\n" + _read(tables / "validation.md"))
     if (tables / "label_threeway.md").exists():
         parts.append("**Behaviour on the counterfactual cells** (`results/tables/label_threeway.md`; choice labels "
                      "from simulator events: follows the changed requirement / retrieval-like / collapse):\n\n"
