@@ -101,6 +101,9 @@ FIRST_STEP_RECIPES: dict[str, dict] = {
     "fs_cfg2": _lever(policy={"guidance_weight": 2.0}, train={"agent_dropout": 0.1}),
     # a spatial-softmax keypoint token per camera
     "fs_keypoints": _lever(policy={"vision_keypoints": True}),
+    # ECT-loss controls (method ect_loss only): what the paper's pairing changes besides co-presentation
+    "fs_pairs_balanced": _lever(train={"pair_sampling": "balanced"}),   # every family at its ECT-data share
+    "fs_pairs_mean": _lever(train={"pair_reduction": "mean"}),          # per-example mean, not the pair sum
 }
 RECIPES.update(FIRST_STEP_RECIPES)
 
@@ -216,9 +219,9 @@ def run_one(recipe: str, method: str = "standard", arch: str = "prefix", seed: i
 def revalidate(out: str = "results/recipe_study", missing_only: bool = True) -> int:
     """Recompute the validation of finished runs from their ``policy.pt`` with the
     current validation code and their data variant's pair index (also for Standard runs);
-    update ``result.json``.  ``missing_only``: only runs without a branch accuracy (those
-    trained before Standard jobs were validated on counterpart families).  Returns the
-    number of runs updated."""
+    update ``result.json``.  ``missing_only``: only runs without the first-step metrics
+    (``branch_acc_t0``: those validated before they existed).  Returns the number of runs
+    updated."""
     import torch
     from .language import load_embeddings
     from .training.config import TrainConfig
@@ -229,7 +232,7 @@ def revalidate(out: str = "results/recipe_study", missing_only: bool = True) -> 
     n = 0
     for p in sorted(Path(out).glob("*/*/result.json")):
         res = json.loads(p.read_text())
-        if missing_only and (res.get("validation") or {}).get("branch_acc") is not None:
+        if missing_only and (res.get("validation") or {}).get("branch_acc_t0") is not None:
             continue
         cfg = TrainConfig.from_dict(json.loads((p.parent / "config.json").read_text()))
         root = data_root(RECIPES[res["recipe"]]["data"], out)
