@@ -43,8 +43,12 @@ def test_digest_changes_with_a_module_in_the_closure_only(tmp_path):
 # ----------------------------------------------------------------------------- the heavy stages' closures
 #: the stages whose jobs take hours and that everything downstream waits for: no edit to the
 #: evaluation, label, probe, report or mech code may rerun them (issue 27).  mech_train.py is
-#: the mech study's copy of train.py and is held to the same rule.
-HEAVY = ("demos.py", "counterparts.py", "embed_instructions.py", "train.py", "mech_train.py")
+#: the mech study's copy of train.py and is held to the same rule, and so are the layout
+#: study's demos, selections, natural pairs, embeddings and training (its evaluation entry
+#: points live in ectlab.layout_study.evaluation, apart from the training ones).
+HEAVY = ("demos.py", "counterparts.py", "embed_instructions.py", "train.py", "mech_train.py",
+         "layout_demos.py", "layout_selections.py", "layout_natural_pairs.py", "layout_embeddings.py",
+         "layout_train.py")
 FORBIDDEN = ("ectlab.eval", "ectlab.report", "ectlab.mech", "ectlab.paper_tables", "ectlab.paper_figures",
              "ectlab.readme_results")
 #: {script: {module under FORBIDDEN: why the stage needs it}} -- written by hand, kept short.
@@ -88,7 +92,8 @@ def test_no_evaluation_module_enters_a_heavy_rules_digest():
     every module under ectlab.eval (and report, mech) none of the heavy stages' rules."""
     heavy = {r.name for r in rule_scripts(REPO / "workflow") if r.script in HEAVY}
     assert {"demos", "counterparts", "embed_instructions", "train", "layout_counterparts", "mech_embeddings",
-            "embed_probe_instructions", "mech_train"} <= heavy
+            "embed_probe_instructions", "mech_train", "layout_demos", "layout_selections", "layout_natural_pairs",
+            "layout_embeddings", "layout_train"} <= heavy
     by_module = module_rules(REPO / "workflow")
     assert {"evaluate", "labels", "label_table"} <= by_module["ectlab.eval.labels"]
     wide = {m: sorted(rules & heavy) for m, rules in by_module.items() if m.startswith(FORBIDDEN)}
@@ -110,13 +115,14 @@ def test_eval_edits_keep_heavy_digests_and_policy_edits_change_train(tmp_path):
     evaluation's; editing ectlab/policy/ changes the training digest."""
     root = tmp_path / "ectlab"
     shutil.copytree(ROOT, root, ignore=shutil.ignore_patterns("__pycache__"))
-    scripts = [SCRIPTS / s for s in HEAVY] + [SCRIPTS / "evaluate.py", SCRIPTS / "labels.py"]
+    scripts = [SCRIPTS / s for s in HEAVY] + [SCRIPTS / s for s in ("evaluate.py", "labels.py", "layout_evaluate.py",
+                                                                     "layout_oracle.py")]
     d0 = {s.name: script_digest(s, root) for s in scripts}
     for f in (root / "eval").rglob("*.py"):
         f.write_text(f.read_text() + "\n# an edit\n")
     d1 = {s.name: script_digest(s, root) for s in scripts}
     assert {s: d1[s] for s in HEAVY} == {s: d0[s] for s in HEAVY}
-    assert d1["evaluate.py"] != d0["evaluate.py"] and d1["labels.py"] != d0["labels.py"]
+    assert all(d1[s] != d0[s] for s in ("evaluate.py", "labels.py", "layout_evaluate.py", "layout_oracle.py"))
     f = root / "policy" / "layers.py"
     f.write_text(f.read_text() + "\n# an edit\n")
     assert script_digest(SCRIPTS / "train.py", root) != d1["train.py"]

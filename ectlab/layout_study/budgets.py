@@ -54,8 +54,8 @@ from typing import Mapping
 import numpy as np
 
 from ..seeding import derive_seed
-from .cells import LAYOUT_CELLS, swap_scene
-from .family import BASE_LAYOUT, LAYOUT_NAMES, SWAP_PAIR, TASKS, coinciding_layouts, nominal_scene
+from .family import (BASE_LAYOUT, LAYOUT_CELLS, LAYOUT_NAMES, SWAP_PAIR, TASKS, coinciding_layouts, nominal_scene,
+                     swap_scene)
 
 SELECTIONS = ("standard", "quarter", "multi", "multi_companion")
 

@@ -51,11 +51,10 @@ from ..seeding import derive_seed
 from ..sim import assets
 from ..sim.scene import Scene
 from ..tasks.spec import sample_scene
-from .family import (ATTRIBUTE_COLOUR, BASE_LAYOUT, BASKET, LAYOUT_NAMES, OBJECTS, SUITE, SWAP_PAIR,
-                     UNSEEN_OBJECT, coinciding_layouts, goals, instruction, layout_spec, nominal_positions,
-                     paraphrase, task_name)
+from .family import (ATTRIBUTE_COLOUR, BASE_LAYOUT, BASKET, LAYOUT_CELLS, LAYOUT_NAMES, OBJECTS, SUITE,
+                     SWAP_PAIR, UNSEEN_OBJECT, coinciding_layouts, goals, instruction, layout_spec,
+                     nominal_positions, paraphrase, swap_scene, task_name)
 
-LAYOUT_CELLS = ("id", "sem", "attribute", "unseen_pos", "unseen_obj_pos", "swap")
 COUNTERFACTUAL = {"id": False, "sem": False, "attribute": False, "unseen_pos": True, "unseen_obj_pos": True,
                   "swap": True}
 CELL_LABELS = {"id": "ID", "sem": "Paraphrase", "attribute": "Attribute", "unseen_pos": "Unseen pos.",
@@ -136,14 +135,6 @@ def sample_unseen_scene(rng: np.random.Generator, min_distance: float = UNSEEN_M
         if invalid_reason(scene, goals(OBJECTS[0])) is None and in_no_training_layout(scene, min_distance):
             return scene
     raise LayoutCellError(f"no unseen-position scene in {MAX_TRIES} tries (min_distance {min_distance} m)")
-
-
-def swap_scene(base: Scene, pair=SWAP_PAIR) -> Scene:
-    """``base`` with the planar positions of the two objects of ``pair`` exchanged (headings kept)."""
-    a, b = base.object(pair[0]), base.object(pair[1])
-    objects = tuple(replace(o, pos=b.pos) if o.name == a.name else replace(o, pos=a.pos) if o.name == b.name else o
-                    for o in base.objects)
-    return Scene(base.fixtures, objects, base.environment)
 
 
 def _plan(cell: str, counts: dict[str, int]) -> list[tuple[str, int, dict]]:

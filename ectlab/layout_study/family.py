@@ -66,6 +66,9 @@ FIXTURE_NOISE = 0.01    # m, for the basket
 SWAP_PAIR = ("can", "jar")
 ATTRIBUTE_COLOUR = "white"   # the white coffee can / the white box of the attribute cells
 UNSEEN_OBJECT = "jar"        # the object whose white version is the unseen object
+#: The evaluation cells (:mod:`.cells`); named here so that the budgets and models
+#: (:mod:`.budgets`) need not import the episode code, which imports :mod:`ectlab.eval`.
+LAYOUT_CELLS = ("id", "sem", "attribute", "unseen_pos", "unseen_obj_pos", "swap")
 
 
 def task_name(obj: str) -> str:
@@ -168,3 +171,11 @@ def coinciding_layouts(scene: Scene, target: str, layouts=LAYOUT_NAMES, tol: flo
         if (np.linalg.norm(tp - nom[target]) <= tol and np.linalg.norm(bp - nom[BASKET]) <= tol):
             out.append(name)
     return out
+
+
+def swap_scene(base: Scene, pair=SWAP_PAIR) -> Scene:
+    """``base`` with the planar positions of the two objects of ``pair`` exchanged (headings kept)."""
+    a, b = base.object(pair[0]), base.object(pair[1])
+    objects = tuple(replace(o, pos=b.pos) if o.name == a.name else replace(o, pos=a.pos) if o.name == b.name else o
+                    for o in base.objects)
+    return Scene(base.fixtures, objects, base.environment)

@@ -4,7 +4,7 @@ from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.layout_study.pipeline import evaluate_layout_model  # noqa: E402
+from ectlab.layout_study.evaluation import evaluate_layout_model  # noqa: E402
 
 p = snakemake.params
 print(evaluate_layout_model(policy_path=snakemake.input.policy, episode_files=list(snakemake.input.episodes),

@@ -4,6 +4,6 @@ from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.layout_study.pipeline import oracle_summary  # noqa: E402
+from ectlab.layout_study.evaluation import oracle_summary  # noqa: E402
 
 print(oracle_summary(list(snakemake.input), snakemake.output[0], snakemake.params.min_rate).to_string(index=False))
