@@ -489,7 +489,7 @@ def format_run(run: RunLog, bench: dict[str, Bench], bin_s: float = 300.0,
     timed = run.timed_jobs
     out = [f"## Run {os.path.basename(run.path)}", ""]
     if not timed or run.first is None:
-        out.append("No timed jobs in this log (a dry run?).")
+        out.append("No timed jobs in this log (none ran, or Snakemake ran with --quiet).")
         return "\n".join(out)
     elapsed = (run.last - run.first).total_seconds()
     n_fin = sum(j.status == "finished" for j in timed)
