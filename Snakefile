@@ -78,3 +78,25 @@ rule all:
         "results/tables/provenance.json",
         rules.layout_study.input if config["layout_study"]["in_all"] else [],
     default_target: True
+
+
+# Snakemake's job rate limiter (profiles/default: max-jobs-per-timespan) leaves a timer
+# pending after each scheduling pass that had ready jobs waiting; Python waits for every
+# pending timer before it exits.  When the run is over (done, failed or interrupted) they
+# have nothing left to wake up, so cancel them: the run ends when its last job does, not
+# up to one timespan later.  Only threading.Timer objects of this (the Snakemake) process
+# are touched; jobs run in their own processes.
+def _cancel_pending_timers(log=None):
+    import threading
+
+    for t in threading.enumerate():
+        if isinstance(t, threading.Timer):
+            t.cancel()
+
+
+onsuccess:
+    _cancel_pending_timers()
+
+
+onerror:
+    _cancel_pending_timers()
