@@ -238,6 +238,7 @@ rule layout_train:
         model="|".join(LAYOUT_MODELS),
         seed=r"\d+",
     threads: config["training"]["threads"]
+    priority: 10  # after the main grid's training, before any short job (README: Scheduling)
     resources:
         mem_mb=config["training"]["mem_mb"],
         runtime=config["training"]["runtime"],

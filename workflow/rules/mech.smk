@@ -120,6 +120,7 @@ rule mech_train:
     wildcard_constraints:
         arch="prefix|cross",
     threads: config["training"]["threads"]
+    priority: 10  # a training job: before any short job (README: Scheduling)
     resources:
         mem_mb=config["training"]["mem_mb"],
         runtime=config["training"]["runtime"],

@@ -137,6 +137,7 @@ rule train:
         scale=r"\d+",
         seed=r"\d+",
     threads: config["training"]["threads"]
+    priority: 20  # main-grid training first: the longest jobs, and the most rollouts wait on them (README: Scheduling)
     resources:
         mem_mb=config["training"]["mem_mb"],
         runtime=config["training"]["runtime"],
