@@ -74,7 +74,9 @@ PROTOCOL = {"tasks_per_suite": 2}
 # Task sets by protocol name: "recipe" (the first study, above) and "default" (the first-step
 # study, docs/first_step_study.md: the default config's own seven tasks, so that the study
 # predicts the default run).
-PROTOCOLS: dict[str, dict] = {"recipe": PROTOCOL, "default": {}}
+PROTOCOLS: dict[str, dict] = {"recipe": PROTOCOL, "default": {}, "spatial": {"suites": ["spatial"]}}
+# cells a study may score besides ID: the nuisance cells only (Swap and Task never)
+STUDY_CELLS = ("id", "sem", "obj", "env")
 
 # The first-step study's candidates (docs/first_step_study.md): the adopted recipe with one
 # change each, every value fixed before the first run.
@@ -101,10 +103,26 @@ FIRST_STEP_RECIPES: dict[str, dict] = {
     "fs_cfg2": _lever(policy={"guidance_weight": 2.0}, train={"agent_dropout": 0.1}),
     # a spatial-softmax keypoint token per camera
     "fs_keypoints": _lever(policy={"vision_keypoints": True}),
+    # stage C: the two stage-B candidates together
+    "fs_aux_early5": _lever(policy={"aux_head": "grasp_place"},
+                            train={"aux_weight": 0.25, "early_steps": 16, "early_weight": 5.0}),
     # ECT-loss controls (method ect_loss only): what the paper's pairing changes besides co-presentation
     "fs_pairs_balanced": _lever(train={"pair_sampling": "balanced"}),   # every family at its ECT-data share
     "fs_pairs_mean": _lever(train={"pair_reduction": "mean"}),          # per-example mean, not the pair sum
 }
+
+
+def paper_inputs(recipe: dict) -> dict:
+    """``recipe`` with the paper's inputs restored: the full 14-d proprio and the wrist camera
+    always on (issue 21 item 0: the adopted recipe removed them to cut a shortcut that the
+    first-step levers may remove at its root)."""
+    pol = {k: v for k, v in recipe["policy"].items() if k != "proprio_features"}
+    tr = {k: v for k, v in recipe["train"].items() if k != "wrist_dropout"}
+    return {**recipe, "policy": pol, "train": tr}
+
+
+FIRST_STEP_RECIPES.update({f"{k}_paper_inputs": paper_inputs(FIRST_STEP_RECIPES[k])
+                           for k in ("fs_aux", "fs_early5", "fs_aux_early5")})
 RECIPES.update(FIRST_STEP_RECIPES)
 
 
@@ -206,12 +224,15 @@ def run_one(recipe: str, method: str = "standard", arch: str = "prefix", seed: i
     summary = train(tcfg, run_dir)
     cpu_train = time.process_time() - c0
     id_success = eval_id(run_dir / "policy.pt", cfg, eval_suites, image_size=size)
+    extra_cells = {c: eval_id(run_dir / "policy.pt", cfg, eval_suites, image_size=size, cell=c)
+                   for c in rec.get("eval_cells", ()) if c != "id"}
     result = {"recipe": recipe, "spec": rec, "method": method, "arch": arch, "seed": seed, "steps": steps,
               "protocol": protocol, "clipped_share": summary.get("clipped_share"),
               "cpu_minutes_train": round(cpu_train / 60, 2), "ms_per_step": round(summary["ms_per_step"], 1),
               "n_examples": summary["n_examples"], "n_original_demos": summary["n_original_demos"],
               "n_counterpart_demos": summary["n_counterpart_demos"],
-              "id": id_success, "validation": summary.get("validation")}
+              "id": id_success, "validation": summary.get("validation"),
+              **({"cells": extra_cells} if extra_cells else {})}
     (run_dir / "result.json").write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
     return result
 
@@ -245,9 +266,12 @@ def revalidate(out: str = "results/recipe_study", missing_only: bool = True) -> 
 
 
 def eval_id(policy_path, cfg: dict, suites: Sequence[str] | None = None, n_exec: int | None = None,
-            image_size: int | None = None) -> dict:
-    """ID successes per suite of one checkpoint on the stored ``id`` episodes (only those),
-    rendered at ``image_size`` (None: the episodes' own)."""
+            image_size: int | None = None, cell: str = "id") -> dict:
+    """Successes per suite of one checkpoint on the stored episodes of ``cell`` (``id`` by
+    default; only the nuisance cells :data:`STUDY_CELLS` are allowed: a study never loads
+    Swap or Task), rendered at ``image_size`` (None: the episodes' own)."""
+    if cell not in STUDY_CELLS:
+        raise ValueError(f"the recipe studies score only {STUDY_CELLS}, never {cell!r}")
     import torch
     from .eval.cells import load_episodes
     from .eval.rollout import FlowPolicyAdapter, RolloutConfig, evaluate
@@ -263,7 +287,7 @@ def eval_id(policy_path, cfg: dict, suites: Sequence[str] | None = None, n_exec:
     for suite in suites or cfg["suites"]:
         # only the protocol's tasks, whatever else the workflow's episode file holds
         keep = set(task_names(suite)[: n_tasks(cfg, suite)])
-        eps = [e for e in load_episodes(f"results/episodes/{suite}/id.hdf5") if e.task in keep]
+        eps = [e for e in load_episodes(f"results/episodes/{suite}/{cell}.hdf5") if e.task in keep]
         recs = evaluate(adapter, eps, RolloutConfig(horizon=ev["horizon"], n_exec=int(n_exec or ev["n_exec"]),
                                                      settle_steps=ev["settle_steps"], n_envs=ev["n_envs"],
                                                      terminate_on_success=ev["terminate_on_success"],

@@ -49,6 +49,8 @@ class TrainConfig:
     pair_sampling: str = "paper"         # paired modes: "paper" (a pair-index row ~ its source length: an original with
                                          # k counterparts is drawn k times as often) or "balanced" (every original family
                                          # at its ECT-data share, (1 + k) x its length, split over its k pairs)
+    pair_transforms: tuple[str, ...] | None = None  # keep only counterparts of these transforms (None: all);
+                                         # the per-construction diagnostic (paper Tab. object_transform_diagnostics)
     pair_reduction: str = "sum"          # paired modes: "sum" (the paper's L + L', 2x the per-example mean) or "mean"
     seed: int = 0                        # master seed: initialisation, sampler, noise / time / augmentation draws
     threads: int = 2                     # torch.set_num_threads
@@ -87,6 +89,8 @@ class TrainConfig:
             object.__setattr__(self, "original_demos",
                                tuple(None if d is None else tuple(str(n) for n in d) for d in self.original_demos))
         object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
+        if self.pair_transforms is not None:
+            object.__setattr__(self, "pair_transforms", tuple(str(x) for x in self.pair_transforms))
         if self.heldout_demos is not None:
             if len(self.heldout_demos) != len(self.original_files):
                 raise ValueError("heldout_demos must have one entry per original file")

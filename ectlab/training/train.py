@@ -184,6 +184,10 @@ def build_training_data(cfg: TrainConfig, embeddings: Mapping[str, np.ndarray] |
             df = df.assign(source_file=[resolve_pair_path(p, base) for p in df["source_file"]],
                            counterpart_file=[resolve_pair_path(p, base) for p in df["counterpart_file"]])
             keep = np.array([is_selected(f, n) for f, n in zip(df["source_file"], df["source_demo"])], dtype=bool)
+            if cfg.pair_transforms is not None:
+                if "transform" not in df:
+                    raise ValueError(f"{cfg.pair_index}: pair_transforms needs a 'transform' column")
+                keep &= df["transform"].isin(list(cfg.pair_transforms)).to_numpy()
             pairs = df[keep].reset_index(drop=True)
             if pairs.empty:
                 hint = (" (the natural-pair rule found no same-instruction demos in different layouts?)"
