@@ -338,3 +338,20 @@ def test_separability_tells_a_visible_mirror_from_an_invisible_one():
     assert out.loc["same", "between_within"] == 0.0
     assert out.loc["same", "recall"] + out.loc["original", "recall"] <= 1.0 + 1e-9   # cannot tell them apart
     assert frame_features(np.zeros((2, 40, 40, 3), np.uint8)).shape == (2, 16 * 16 * 3)
+
+
+def test_pair_transforms_keep_only_the_named_constructions(demo_dir, emb):
+    full = build_training_data(cfg_for(demo_dir, "ect_data"), embeddings=emb)
+    only = build_training_data(cfg_for(demo_dir, "ect_data", pair_transforms=["mirror_b"]), embeddings=emb)
+    pairs = build_training_data(cfg_for(demo_dir, "ect_loss", pair_transforms=["mirror_b"]), embeddings=emb)
+    assert only.n_counterpart_demos == 3 < full.n_counterpart_demos == 8   # task_a's second mirror only
+    assert pairs.sampler.num_pairs == 3
+    assert all("cp2" in only.dataset.demos[i].file for i in range(only.dataset.num_demos)
+               if "_cp" in only.dataset.demos[i].file)
+
+
+def test_recipe_studies_never_score_swap_or_task():
+    from ectlab.recipe_study import eval_id
+    for cell in ("swap", "task"):
+        with pytest.raises(ValueError, match="never"):
+            eval_id("unused.pt", {}, cell=cell)
