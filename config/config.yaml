@@ -15,6 +15,7 @@ tasks_per_suite:         # the first N tasks of each suite (1..10; one count for
                          # trained objects (bowl, mug, cube, can) and destinations (plate, basket)
 external_policies: []    # your own policies on every stored episode, e.g.
                          # - {name: oracle, factory: "ectlab.eval.external:oracle_policy"}
+                         # - {name: pi0, remote: "ws://127.0.0.1:8000"}   # a policy server (openpi's protocol)
                          # (rule evaluate_external; results/tables/external_policies.{csv,md})
 
 sim:

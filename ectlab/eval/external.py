@@ -26,10 +26,16 @@ Two reference policies ship with it (and test the interface):
 * :func:`replay_policy` -- the pure retriever (:mod:`ectlab.eval.replay`): the nearest
   training demonstration of the nearest demonstrated instruction, replayed open loop.
 
+A policy that lives in another environment is served over openpi's websocket protocol and
+reached with ``remote: "ws://host:port"`` instead of ``factory`` (:mod:`ectlab.eval.remote`;
+:func:`external_spec` turns either config entry into a factory and its kwargs).
+
 Command line (one suite's episodes)::
 
     python -m ectlab.eval.external --policy ectlab.eval.external:oracle_policy \\
         --episodes results/episodes/goal/*.hdf5 --out /tmp/oracle_goal.parquet --name oracle
+    python -m ectlab.eval.external --remote ws://127.0.0.1:8000 --keys '{...}' \\
+        --episodes results/episodes/goal/*.hdf5 --out /tmp/pi0_goal.parquet --name pi0
 """
 from __future__ import annotations
 
@@ -72,6 +78,20 @@ def make_policy(spec: str, kwargs: dict | None = None):
     return policy
 
 
+def external_spec(entry: dict) -> tuple[str, dict]:
+    """A config entry of ``external_policies`` -> ``(factory spec, kwargs)``: ``factory`` /
+    ``kwargs`` as given, or ``remote`` (+ ``keys`` and the remote options) as
+    ``ectlab.eval.remote:remote_policy`` and its kwargs."""
+    if entry.get("remote") is not None:
+        if entry.get("factory") is not None:
+            raise PolicySpecError(f"external policy {entry.get('name')!r}: give factory or remote, not both")
+        from .remote import remote_spec
+        return remote_spec(entry)
+    if entry.get("factory") is None:
+        raise PolicySpecError(f"external policy {entry.get('name')!r}: needs factory or remote")
+    return entry["factory"], dict(entry.get("kwargs") or {})
+
+
 def evaluate_external(*, policy: str, kwargs: dict | None, name: str, episode_files: Sequence[str], out_path: str,
                       n_envs: int = 8, n_exec: int = 8, settle_steps: int = 10, horizon=None,
                       terminate_on_success: bool = True) -> dict:
@@ -84,8 +104,13 @@ def evaluate_external(*, policy: str, kwargs: dict | None, name: str, episode_fi
         pol.reset(eps)
     cfg = RolloutConfig(horizon=horizon, n_exec=n_exec, settle_steps=settle_steps, n_envs=n_envs,
                         terminate_on_success=bool(terminate_on_success))
-    records = evaluate(pol, eps, cfg, model_info={"arch": "external", "method": str(name), "scale": 100, "seed": 0})
-    write_records(records, out_path)
+    try:
+        records = evaluate(pol, eps, cfg,
+                           model_info={"arch": "external", "method": str(name), "scale": 100, "seed": 0})
+    finally:
+        if callable(getattr(pol, "close", None)):
+            pol.close()                        # a remote policy's connection
+    write_records(records, out_path)          # only complete runs: a failed one leaves no records
     n = len(records)
     return {"episodes": n, "success_rate": sum(r["success"] for r in records) / max(n, 1), "out": str(out_path)}
 
@@ -178,15 +203,27 @@ def external_table(record_files):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="Run an importable policy on stored ectlab episodes.")
-    ap.add_argument("--policy", required=True, help="package.module:factory")
-    ap.add_argument("--kwargs", default="{}", help="JSON object of factory keyword arguments")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--policy", help="package.module:factory")
+    src.add_argument("--remote", help="ws://host:port of a policy server (openpi's protocol; ectlab.serve)")
+    ap.add_argument("--kwargs", default="{}", help="JSON object of factory keyword arguments (or remote options: "
+                                                   "timeout, api_key_env, requests, ...)")
+    ap.add_argument("--keys", default=None, help="remote: JSON key map {server key: ectlab source}")
     ap.add_argument("--name", default="external")
     ap.add_argument("--episodes", nargs="+", required=True)
     ap.add_argument("--out", required=True)
     ap.add_argument("--n-envs", type=int, default=8)
     ap.add_argument("--n-exec", type=int, default=8)
     a = ap.parse_args(argv)
-    print(evaluate_external(policy=a.policy, kwargs=json.loads(a.kwargs), name=a.name, episode_files=a.episodes,
+    kwargs = json.loads(a.kwargs)
+    if a.remote:
+        entry = {"name": a.name, "remote": a.remote, **kwargs}
+        if a.keys:
+            entry["keys"] = json.loads(a.keys)
+        policy, kwargs = external_spec(entry)
+    else:
+        policy = a.policy
+    print(evaluate_external(policy=policy, kwargs=kwargs, name=a.name, episode_files=a.episodes,
                             out_path=a.out, n_envs=a.n_envs, n_exec=a.n_exec))
     return 0
 

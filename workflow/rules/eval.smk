@@ -396,7 +396,10 @@ rule probe_table:
 
 
 # ---- bring your own policy (ectlab.eval.external): config external_policies
-EXTERNAL = {p["name"]: p for p in config["external_policies"]}
+# (importable: factory + kwargs; served elsewhere: remote + keys, ectlab.eval.remote)
+from ectlab.eval.external import external_spec
+
+EXTERNAL = {p["name"]: external_spec(p) for p in config["external_policies"]}
 
 
 def external_paths():
@@ -419,8 +422,8 @@ rule evaluate_external:
         runtime=120,
     params:
         code=code("evaluate_external.py"),
-        policy=lambda wc: EXTERNAL[wc.name]["factory"],
-        kwargs=lambda wc: dict(EXTERNAL[wc.name].get("kwargs") or {}),
+        policy=lambda wc: EXTERNAL[wc.name][0],
+        kwargs=lambda wc: EXTERNAL[wc.name][1],
         n_envs=EVAL["n_envs"],
         n_exec=EVAL["n_exec"],
         settle_steps=EVAL["settle_steps"],
