@@ -1,20 +1,33 @@
 #!/usr/bin/env python
-"""Milliseconds per training step: real input pipeline vs. pre-made synthetic tensors.
+"""Milliseconds per training update: today's implementation vs. the b70cc45 one, and the
+real input pipeline vs. pre-made synthetic tensors, all in the same run.
 
-Real pipeline = sampler draw + in-memory gather + random-shift augmentation + embedding
-lookup + host-to-device copy + the training step (``ectlab.training.train_step``: loss,
-backward, clipping, AdamW, scheduler, EMA).  Synthetic = the same training step on one
-fixed batch of the same shapes already on the device.  The ratio real / synthetic should
-be <= 1.1 (the input pipeline costs at most 10 %).
+Three pipelines, each with its own model, optimiser, EMA, sampler and generator from the
+same seed, run in interleaved blocks (A, B, C, A, B, C, ...):
+
+* ``b70cc45`` -- the implementation of b70cc45 (:mod:`ectlab.training.reference`: the
+  per-example random-shift loop, per-tensor gradient clipping, ``AdamW.step()`` and EMA);
+* ``current`` -- today's ``DemoDataset.get_batch`` + ``ectlab.training.train_step``;
+* ``synthetic`` -- today's ``train_step`` on one fixed batch already on the device.
+
+Real pipeline = sampler draw + in-memory gather + augmentation (random shift, and wrist /
+agent dropout or colour jitter as configured) + embedding lookup + host-to-device copy +
+the update (loss, backward, clipping, AdamW, scheduler, EMA).  Reported per pipeline: the
+median wall time and the median process CPU time per update (all threads; robust to a
+busy machine), the speed-up b70cc45 / current (target of issue 22: >= 1.5), the ratio
+current / synthetic (the input pipeline's share; target <= 1.1), and whether b70cc45 and
+current ended with bit-identical weights, EMA weights and optimiser state (they ran the
+same updates on the same batches; the CPU fast path must not change a bit).
 
     python bench/train_speed.py                         # synthetic HDF5 in a temp dir
     python bench/train_speed.py --data results/demos/spatial/*.hdf5 --arch cross
+    python bench/train_speed.py --recipe config/config.yaml --data results/demos/spatial/*.hdf5 \\
+        --steps 40 --warmup 4                           # the main grid's model, recipe, batch, threads
 
-Instruction embeddings are random vectors (the speed does not depend on them), so the
-language model is not loaded.  The two measurements are interleaved in blocks and the
-median per-step wall time of each is reported, which damps interference from other
-processes; the process CPU time per step (all threads) is reported too, as a measure that
-is robust to a busy machine.
+``--recipe CONFIG`` applies CONFIG's ``training.recipe`` (policy and train overrides, e.g.
+``proprio_features: [gripper_qpos]``, ``wrist_dropout: 0.5``), its ``training.batch_size``
+and ``training.threads`` (flags given explicitly win).  Instruction embeddings are random
+vectors (the speed does not depend on them), so the language model is not loaded.
 """
 from __future__ import annotations
 
@@ -37,6 +50,7 @@ from ectlab.policy import PolicyConfig, make_policy
 from ectlab.seeding import derive_seed
 from ectlab.training import (DemoDataset, IndependentSampler, PairSampler, TrainConfig, batch_to,
                              ect_pair_loss, standard_loss, train_step)
+from ectlab.training import reference
 from ectlab.training.synthetic import write_mirrored_counterparts, write_synthetic_demos
 from ectlab.training.train import EMA, make_optimizer, make_scheduler, resolve_device
 
@@ -47,22 +61,54 @@ def random_embed(texts: list[str]) -> np.ndarray:
     return e / np.linalg.norm(e, axis=1, keepdims=True)
 
 
+def read_recipe(path: str) -> tuple[dict, dict, int | None, int | None]:
+    """(policy overrides, train overrides, batch_size, threads) of a workflow config."""
+    import yaml
+    tr = yaml.safe_load(Path(path).read_text())["training"]
+    recipe = tr.get("recipe") or {}
+    return dict(recipe.get("policy") or {}), dict(recipe.get("train") or {}), tr.get("batch_size"), tr.get("threads")
+
+
+def bit_identical(a: dict, b: dict) -> bool:
+    """Every tensor of two (nested) state dicts has the same dtype, shape and bytes."""
+    if isinstance(a, torch.Tensor):
+        return (isinstance(b, torch.Tensor) and a.dtype == b.dtype and a.shape == b.shape
+                and torch.equal(a.reshape(-1).view(torch.uint8), b.reshape(-1).view(torch.uint8)))
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(bit_identical(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return len(a) == len(b) and all(bit_identical(x, y) for x, y in zip(a, b))
+    return a == b
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", nargs="*", default=None, help="HDF5 demo files (default: synthetic temp files)")
     ap.add_argument("--arch", choices=("prefix", "cross"), default="prefix")
     ap.add_argument("--mode", choices=("standard", "ect_loss"), default="standard",
                     help="ect_loss uses the pair sampler (synthetic data only: mirrored counterparts)")
-    ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--recipe", default=None, metavar="CONFIG",
+                    help="apply this workflow config's training.recipe, batch_size and threads")
+    ap.add_argument("--batch", type=int, default=None, help="batch size (default 64, or the --recipe config's)")
     ap.add_argument("--image-size", type=int, default=64, help="image size of the synthetic HDF5 files")
-    ap.add_argument("--steps", type=int, default=30, help="measured steps per pipeline")
+    ap.add_argument("--steps", type=int, default=30, help="measured updates per pipeline")
     ap.add_argument("--warmup", type=int, default=5)
-    ap.add_argument("--block", type=int, default=5, help="steps per interleaved block")
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--block", type=int, default=5, help="updates per interleaved block")
+    ap.add_argument("--threads", type=int, default=None, help="torch threads (default 2, or the --recipe config's)")
     ap.add_argument("--device", default="auto")
+    ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
 
-    torch.set_num_threads(args.threads)
+    pol_kw: dict = {}
+    train_kw: dict = {}
+    batch_size, threads = 64, 2
+    if args.recipe:
+        pol_kw, train_kw, cfg_batch, cfg_threads = read_recipe(args.recipe)
+        batch_size = cfg_batch or batch_size
+        threads = cfg_threads or threads
+    batch_size = args.batch or batch_size
+    threads = args.threads or threads
+    torch.set_num_threads(threads)
     device = resolve_device(args.device)
     tmp = None
     pair_index = None
@@ -88,47 +134,55 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     probe = DemoDataset(paths[:1], [["demo_0"]] if args.data else None, horizon=1, embed_fn=random_embed)
     size = probe.image_shape[0]
-    cfg = TrainConfig(policy=PolicyConfig(arch=args.arch, image_size=size), batch_size=args.batch, steps=10_000,
-                      mode=args.mode, pair_index="given" if args.mode == "ect_loss" else None, threads=args.threads)
+    cfg = TrainConfig.from_dict({
+        **TrainConfig().to_dict(), **train_kw,
+        "policy": {**PolicyConfig(arch=args.arch, image_size=size).to_dict(), **pol_kw},
+        "batch_size": batch_size, "steps": 10_000, "mode": args.mode, "threads": threads,
+        "pair_index": "given" if args.mode == "ect_loss" else None})
     ds = DemoDataset(paths, horizon=cfg.policy.horizon, embed_fn=random_embed)
     load_s = time.perf_counter() - t0
-    if args.mode == "ect_loss":
-        sampler = PairSampler(pair_index, ds, args.batch, seed=0)
-        loss_fn = ect_pair_loss
-    else:
-        sampler = IndependentSampler(np.arange(len(ds)), args.batch, seed=0)
-        loss_fn = standard_loss
+    loss_fn = ect_pair_loss if args.mode == "ect_loss" else standard_loss
+    aug = (cfg.shift_pad, cfg.color_jitter, cfg.wrist_dropout, cfg.agent_dropout)
 
-    torch.manual_seed(0)
-    policy = make_policy(cfg.policy)
-    policy.set_norm_stats(ds.norm_stats())
-    policy.to(device).train()
-    opt = make_optimizer(policy, cfg)
-    sched = make_scheduler(opt, cfg)
-    ema = EMA(policy, cfg.ema_decay)
-    gen = torch.Generator().manual_seed(derive_seed(0, "bench"))
-    fixed = batch_to(ds.get_batch(sampler.sample(), gen, cfg.shift_pad), device)
+    def make_run(get_batch, step_fn):
+        """A pipeline: its own model / optimiser / EMA / sampler / generator from the same seed."""
+        torch.manual_seed(args.seed)
+        policy = make_policy(cfg.policy)
+        policy.set_norm_stats(ds.norm_stats())
+        policy.to(device).train()
+        opt = make_optimizer(policy, cfg)
+        sched = make_scheduler(opt, cfg)
+        ema = EMA(policy, cfg.ema_decay)
+        gen = torch.Generator().manual_seed(derive_seed(args.seed, "bench"))
+        if args.mode == "ect_loss":
+            sampler = PairSampler(pair_index, ds, cfg.batch_size, seed=args.seed)
+        else:
+            sampler = IndependentSampler(np.arange(len(ds)), cfg.batch_size, seed=args.seed)
+        step = [0]
+
+        def one(batch=None) -> None:
+            b = batch_to(get_batch(sampler.sample(), gen), device) if batch is None else batch
+            step_fn(policy, opt, sched, ema, b, loss_fn, gen, cfg.grad_clip, step[0])
+            step[0] += 1
+        return {"policy": policy, "opt": opt, "ema": ema, "gen": gen, "sampler": sampler, "one": one}
+
+    old = make_run(lambda idx, gen: reference.get_batch(ds, idx, gen, *aug), reference.train_step)
+    new = make_run(lambda idx, gen: ds.get_batch(idx, gen, *aug), train_step)
+    syn = make_run(lambda idx, gen: ds.get_batch(idx, gen, *aug), train_step)
+    fixed = batch_to(ds.get_batch(syn["sampler"].sample(), syn["gen"], *aug), device)
+    pipelines = {"b70cc45": lambda: old["one"](), "current": lambda: new["one"](),
+                 "synthetic": lambda: syn["one"](fixed)}
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
-    step = [0]
-
-    def real() -> None:
-        batch = batch_to(ds.get_batch(sampler.sample(), gen, cfg.shift_pad), device)
-        train_step(policy, opt, sched, ema, batch, loss_fn, gen, cfg.grad_clip, step[0])
-        step[0] += 1
-
-    def synth() -> None:
-        train_step(policy, opt, sched, ema, fixed, loss_fn, gen, cfg.grad_clip, step[0])
-        step[0] += 1
 
     for _ in range(args.warmup):
-        real()
-        synth()
-    times: dict[str, list[float]] = {"real": [], "synthetic": []}
-    cpu: dict[str, list[float]] = {"real": [], "synthetic": []}
+        for fn in pipelines.values():
+            fn()
+    times: dict[str, list[float]] = {k: [] for k in pipelines}
+    cpu: dict[str, list[float]] = {k: [] for k in pipelines}
     done = 0
     while done < args.steps:
         n = min(args.block, args.steps - done)
-        for name, fn in (("real", real), ("synthetic", synth)):
+        for name, fn in pipelines.items():
             for _ in range(n):
                 sync()
                 t, c = time.perf_counter(), time.process_time()
@@ -137,28 +191,47 @@ def main(argv: list[str] | None = None) -> int:
                 times[name].append(time.perf_counter() - t)
                 cpu[name].append(time.process_time() - c)
         done += n
-    pipe = []
+    pipe: dict[str, list[float]] = {"b70cc45": [], "current": []}
+    gen = torch.Generator().manual_seed(1)
+    sampler = IndependentSampler(np.arange(len(ds)), cfg.batch_size, seed=1)
     for _ in range(args.steps):
-        t = time.perf_counter()
-        batch_to(ds.get_batch(sampler.sample(), gen, cfg.shift_pad), device)
-        sync()
-        pipe.append(time.perf_counter() - t)
+        for name, gb in (("b70cc45", lambda i: reference.get_batch(ds, i, gen, *aug)),
+                         ("current", lambda i: ds.get_batch(i, gen, *aug))):
+            idx = sampler.sample()
+            t = time.process_time()
+            batch_to(gb(idx), device)
+            sync()
+            pipe[name].append(time.process_time() - t)
+    same = all(bit_identical(a, b) for a, b in (
+        (old["policy"].state_dict(), new["policy"].state_dict()), (old["ema"].state_dict(), new["ema"].state_dict()),
+        (old["opt"].state_dict(), new["opt"].state_dict()), (old["gen"].get_state(), new["gen"].get_state())))
+
     med = {k: 1000 * statistics.median(v) for k, v in times.items()}
     mn = {k: 1000 * min(v) for k, v in times.items()}
-    ratio = med["real"] / med["synthetic"]
-    print(f"device={device} threads={torch.get_num_threads()} OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')} arch={args.arch} mode={args.mode} "
-          f"batch={args.batch} image={size}x{size} params={policy.num_parameters():,} "
-          f"examples={len(ds)} load={load_s:.1f}s")
-    print(f"real pipeline : {med['real']:8.1f} ms/step (median)  {mn['real']:8.1f} (min)")
-    print(f"synthetic     : {med['synthetic']:8.1f} ms/step (median)  {mn['synthetic']:8.1f} (min)")
     cmed = {k: 1000 * statistics.median(v) for k, v in cpu.items()}
-    print(f"process CPU time: real {cmed['real']:.1f} ms/step, synthetic {cmed['synthetic']:.1f} ms/step, "
-          f"ratio {cmed['real'] / cmed['synthetic']:.3f} (robust to other processes on the machine)")
-    print(f"input pipeline alone: {1000 * statistics.median(pipe):6.2f} ms/batch (median)")
-    print(f"ratio real/synthetic: {ratio:.3f} (median), {mn['real'] / mn['synthetic']:.3f} (min)  target <= 1.1")
+    policy = new["policy"]
+    print(f"device={device} threads={torch.get_num_threads()} OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')} "
+          f"arch={args.arch} mode={args.mode} batch={cfg.batch_size} image={size}x{size} "
+          f"params={policy.num_parameters():,} examples={len(ds)} load={load_s:.1f}s")
+    print(f"recipe: proprio_features={list(cfg.policy.proprio_features)} shift_pad={cfg.shift_pad} "
+          f"color_jitter={cfg.color_jitter} wrist_dropout={cfg.wrist_dropout} agent_dropout={cfg.agent_dropout}"
+          + (f" (from {args.recipe})" if args.recipe else ""))
+    print(f"{'ms per update':14s} {'wall median':>12s} {'wall min':>9s} {'CPU median':>11s}")
+    for k in pipelines:
+        print(f"{k:14s} {med[k]:12.1f} {mn[k]:9.1f} {cmed[k]:11.1f}")
+    print(f"speed-up b70cc45 / current: {cmed['b70cc45'] / cmed['current']:.3f} (CPU time), "
+          f"{med['b70cc45'] / med['current']:.3f} (wall median), {mn['b70cc45'] / mn['current']:.3f} (wall min)"
+          f"  target >= 1.5")
+    print(f"input pipeline alone (CPU ms/batch, median): b70cc45 {1000 * statistics.median(pipe['b70cc45']):.2f}, "
+          f"current {1000 * statistics.median(pipe['current']):.2f}")
+    print(f"ratio current/synthetic: {cmed['current'] / cmed['synthetic']:.3f} (CPU time), "
+          f"{med['current'] / med['synthetic']:.3f} (wall median)  target <= 1.1")
+    n_up = args.warmup + args.steps
+    print(f"b70cc45 and current after {n_up} updates each: weights, EMA, optimiser state and generator "
+          f"{'bit-identical' if same else 'DIFFER'}")
     if tmp is not None:
         tmp.cleanup()
-    return 0
+    return 0 if same or device.type != "cpu" else 1
 
 
 if __name__ == "__main__":

@@ -91,6 +91,17 @@ def test_random_shift_matches_pad_crop_and_is_per_example():
     assert len({out[i].numpy().tobytes() for i in range(16)}) > 8
 
 
+def test_random_shift_matches_b70cc45():
+    from ectlab.training import reference
+    cases = [((16, 12, 10, 3), 4), ((7, 64, 64, 3), 4), ((3, 6, 5, 3), 8), ((0, 8, 8, 3), 2), ((4, 9, 9, 1), 1)]
+    for shape, pad in cases:
+        x = torch.randint(0, 256, shape, dtype=torch.uint8)
+        g1, g2 = torch.Generator().manual_seed(5), torch.Generator().manual_seed(5)
+        for _ in range(3):
+            assert torch.equal(random_shift(x, pad, g1), reference.random_shift(x, pad, g2))
+        assert torch.equal(g1.get_state(), g2.get_state())
+
+
 # ----------------------------------------------------------------------------- samplers
 def test_independent_sampler_pools(demo_dir, emb):
     std = build_training_data(cfg_for(demo_dir, "standard"), embeddings=emb)
@@ -246,6 +257,115 @@ def test_resume_is_bit_exact(demo_dir, emb, tmp_path, mode, arch):
     pd.testing.assert_frame_equal(la, lb)
     # finished run: calling again does nothing
     assert train(cfg, tmp_path / "resumed", embeddings=emb)["start_step"] == 4
+
+
+# ----------------------------------------------------------------------------- fast path == b70cc45
+def _assert_same_bits(a, b):
+    """Like _assert_same_state, but tensors must agree in dtype, shape and every byte (-0.0 != 0.0)."""
+    if isinstance(a, torch.Tensor):
+        assert a.dtype == b.dtype and a.shape == b.shape
+        assert torch.equal(a.reshape(-1).view(torch.uint8), b.reshape(-1).view(torch.uint8))
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys()
+        for k in a:
+            _assert_same_bits(a[k], b[k])
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b)
+        for x, y in zip(a, b):
+            _assert_same_bits(x, y)
+    else:
+        assert a == b
+
+
+def _reference_train(cfg, emb, n):
+    """``n`` updates of ``cfg`` the way train() ran them at b70cc45 (ectlab.training.reference)."""
+    import random
+
+    from ectlab.seeding import derive_seed
+    from ectlab.training import reference
+    from ectlab.training.train import EMA, make_loss_fn, make_optimizer, make_scheduler
+    random.seed(cfg.seed)
+    np.random.seed(derive_seed(cfg.seed, "numpy") & 0xFFFFFFFF)
+    torch.manual_seed(cfg.seed)
+    data = build_training_data(cfg, embeddings=emb)
+    policy = make_policy(cfg.policy)
+    policy.set_norm_stats(data.dataset.norm_stats())
+    policy.train()
+    opt, ema = make_optimizer(policy, cfg), EMA(policy, cfg.ema_decay)
+    sched = make_scheduler(opt, cfg)
+    gen = torch.Generator().manual_seed(derive_seed(cfg.seed, "noise_time_augment"))
+    loss_fn = make_loss_fn(cfg)
+    logs = []
+    for step in range(n):
+        batch = reference.get_batch(data.dataset, data.sampler.sample(), gen, cfg.shift_pad, cfg.color_jitter,
+                                    cfg.wrist_dropout, cfg.agent_dropout)
+        logs.append(reference.train_step(policy, opt, sched, ema, batch, loss_fn, gen, cfg.grad_clip, step))
+    return {"model": policy.state_dict(), "ema": ema.state_dict(), "optimizer": opt.state_dict(),
+            "scheduler": sched.state_dict()}, logs
+
+
+def _assert_matches_reference(cfg, emb, out, n):
+    train(cfg, out, embeddings=emb, max_steps=n)
+    ck = load_checkpoint(out / "policy.pt")
+    ref, logs = _reference_train(cfg, emb, n)
+    for key in ("model", "ema", "optimizer", "scheduler"):
+        _assert_same_bits(ck[key], ref[key])
+    log = pd.read_csv(out / "log.csv")
+    for col in ("loss", "lr", "example_loss", "grad_norm"):
+        assert log[col].tolist() == [r[col] for r in logs]
+    # the checkpoint stores every optimiser / EMA tensor on its own, not views of the flat buffers
+    for t in [v for s in ck["optimizer"]["state"].values() for v in s.values()] + list(ck["ema"].values()):
+        assert t.untyped_storage().nbytes() == t.numel() * t.element_size()
+
+
+def test_fast_update_is_bit_identical_to_b70cc45(tmp_path, emb):
+    """The main grid's model and recipe (default policy, proprio = gripper_qpos, wrist dropout
+    0.5, batch 32, 64 px, horizon 16, the config's lr / warm-up): 50 updates of train() give
+    b70cc45's weights, EMA weights, optimiser state and log, bit for bit."""
+    from ectlab.policy import PolicyConfig
+    d = tmp_path / "demos"
+    d.mkdir()
+    fa = write_synthetic_demos(d / "a.hdf5", 3, [40, 50, 30], 64, task="a", instruction=INSTR[0], seed=1)
+    fb = write_synthetic_demos(d / "b.hdf5", 2, [45, 35], 64, task="b", instruction=INSTR[1], seed=2)
+    cfg = TrainConfig(policy=PolicyConfig(proprio_features=("gripper_qpos",)), original_files=(str(fa), str(fb)),
+                      steps=5000, batch_size=32, lr=1e-3, warmup_steps=300, wrist_dropout=0.5, threads=1,
+                      checkpoint_every=0)
+    assert cfg.policy.image_size == 64 and cfg.policy.horizon == 16
+    _assert_matches_reference(cfg, emb, tmp_path / "run", 50)
+
+
+@pytest.mark.parametrize("mode,arch,aux,clip", [("ect_loss", "prefix", "none", 1.0),
+                                                ("ect_data", "cross", "none", 0.05),
+                                                ("standard", "prefix", "none", 0.0),
+                                                ("standard", "prefix", "grasp_place", 1.0)])
+def test_fast_update_matches_b70cc45_small(demo_dir, emb, tmp_path, mode, arch, aux, clip):
+    """Paired loss, the cross family, no clipping, and a model whose auxiliary head gets no
+    gradient (aux_weight 0: the per-tensor fallback path) agree with b70cc45 bit for bit."""
+    cfg = cfg_for(demo_dir, mode, steps=12, policy={"arch": arch, "aux_head": aux}, wrist_dropout=0.3,
+                  color_jitter=0.1, grad_clip=clip)
+    _assert_matches_reference(cfg, emb, tmp_path / "run", 8)
+
+
+def test_flat_update_eligibility_and_rebuild(demo_dir, emb):
+    from ectlab.training.flat_update import FlatUpdate
+    from ectlab.training.train import EMA, make_optimizer
+    cfg = cfg_for(demo_dir)
+    ds = DemoDataset(files(demo_dir), horizon=cfg.policy.horizon, embeddings=emb)
+    policy = make_policy(cfg.policy)
+    policy.set_norm_stats(ds.norm_stats())
+    opt, ema = make_optimizer(policy, cfg), EMA(policy, cfg.ema_decay)
+    gen = torch.Generator().manual_seed(0)
+    standard_loss(policy, ds.get_batch(np.arange(8), gen, 2), gen).loss.backward()
+    eng = FlatUpdate.build(policy, opt, ema)
+    assert eng is not None and eng.matches(policy, opt, ema)
+    eng.step(1.0, 0)
+    state = opt.state_dict()
+    assert all(torch.equal(s["step"], torch.tensor(1.0)) for s in state["state"].values())
+    opt.load_state_dict(state)                         # replaces the state tensors: the engine must rebuild
+    assert not eng.matches(policy, opt, ema)
+    assert FlatUpdate.build(policy, opt, ema) is not None
+    next(policy.parameters()).grad = None              # a parameter without gradient: per-tensor path
+    assert FlatUpdate.build(policy, opt, ema) is None
 
 
 def test_resume_starts_fresh_on_changed_config(demo_dir, emb, tmp_path):

@@ -14,21 +14,25 @@ def random_shift(images: torch.Tensor, pad: int = 4, generator: torch.Generator 
     """images (B, H, W, C) (any dtype, typically uint8) -> shifted copy (B, H, W, C).
 
     Offsets (dy, dx) are drawn on CPU from ``generator``: 2 integers per example.
+    Three gathers, no per-example loop: the source rows of every output row (vertical
+    shift and edge replication), the columns padded by edge replication, then each output
+    row as the contiguous run of W*C values that starts at column dx of its padded row.
     """
     if pad <= 0:
         return images
-    b, h, w, _ = images.shape
-    off = torch.randint(0, 2 * pad + 1, (b, 2), generator=generator).tolist()
+    b, h, w, c = images.shape
+    off = torch.randint(0, 2 * pad + 1, (b, 2), generator=generator)
+    if b == 0:
+        return images.clone()
     dev = images.device
-    c = images.shape[-1]
-    ri = torch.arange(-pad, h + pad, device=dev).clamp_(0, h - 1)
-    rows = images.index_select(1, ri).view(b, h + 2 * pad, w * c)       # (B, H+2p, W*C), rows edge-replicated
-    padded = torch.cat([rows[..., :c].repeat(1, 1, pad), rows, rows[..., -c:].repeat(1, 1, pad)], dim=2)
-    padded = padded.view(b, h + 2 * pad, w + 2 * pad, c)                 # (B, H+2p, W+2p, C)
-    out = torch.empty_like(images)
-    for i, (dy, dx) in enumerate(off):
-        out[i] = padded[i, dy:dy + h, dx:dx + w]
-    return out
+    off = off.to(dev)
+    n, wp = b * h, w + 2 * pad
+    src = (torch.arange(h, device=dev) - pad + off[:, :1]).clamp_(0, h - 1) + (torch.arange(b, device=dev) * h)[:, None]
+    rows = images.reshape(n, w, c).index_select(0, src.view(-1))                     # (B*H, W, C)
+    padded = torch.cat([rows[:, :1].expand(n, pad, c), rows, rows[:, -1:].expand(n, pad, c)], dim=1)  # (B*H, W+2p, C)
+    start = (torch.arange(n, device=dev).view(b, h) * wp + off[:, 1:]).view(-1)       # in units of C values
+    runs = padded.view(-1).unfold(0, w * c, c)                                        # run k starts at value k*C
+    return runs.index_select(0, start).view(b, h, w, c)
 
 
 def color_jitter(images: torch.Tensor, strength: float, generator: torch.Generator | None = None) -> torch.Tensor:

@@ -19,7 +19,11 @@ Optimiser: AdamW (decay on weight matrices only), linear warm-up then cosine dec
 ``lr * final_lr_ratio`` (:func:`lr_factor`), global-norm gradient clipping.  EMA: a
 shadow copy of the parameters updated after every step with decay
 ``min(ema_decay, (1 + k) / (10 + k))`` (k = update index), buffers copied; the EMA
-weights are what :func:`load_policy` returns by default.
+weights are what :func:`load_policy` returns by default.  On CPU, clipping, AdamW and the
+EMA run on flat buffers (:mod:`ectlab.training.flat_update`, about 30 tensor operations
+per update instead of about 800), bit-identical to the per-tensor path;
+:mod:`ectlab.training.reference` keeps the b70cc45 implementation that the tests and
+``bench/train_speed.py`` compare against.
 
 Randomness: parameters are initialised from ``torch.manual_seed(seed)``; the batch
 sampler has its own numpy PCG64 stream and the flow noise / time / augmentation
@@ -52,6 +56,7 @@ from ..seeding import derive_seed
 from .config import PAIRED_MODES, TrainConfig
 from .dataset import DemoDataset, batch_to, path_key
 from .aux_targets import normalized_example_targets
+from .flat_update import FlatUpdate
 from .losses import ect_pair_loss, standard_loss
 from .samplers import IndependentSampler, PairSampler, early_weights, read_pair_index
 
@@ -262,8 +267,8 @@ def save_checkpoint(path: str | os.PathLike, *, policy: FlowMatchingPolicy, ema:
     ckpt = {
         "format": "ectlab.policy/1",
         "model": policy.state_dict(),
-        "ema": None if ema is None else ema.state_dict(),
-        "optimizer": optimizer.state_dict(),
+        "ema": None if ema is None else _owned(ema.state_dict()),
+        "optimizer": _owned(optimizer.state_dict()),
         "scheduler": scheduler.state_dict(),
         "step": int(step),
         "rng": rng,
@@ -276,6 +281,19 @@ def save_checkpoint(path: str | os.PathLike, *, policy: FlowMatchingPolicy, ema:
     tmp = path.with_name(path.name + ".partial")
     torch.save(ckpt, tmp)
     os.replace(tmp, path)
+
+
+def _owned(obj):
+    """``obj`` with every tensor cloned: the optimiser's and EMA's state tensors are views
+    into :class:`~ectlab.training.flat_update.FlatUpdate`'s flat buffers, and a checkpoint
+    stores each tensor on its own (as it did before the flat update)."""
+    if isinstance(obj, torch.Tensor):
+        return obj.detach().clone()
+    if isinstance(obj, dict):
+        return {k: _owned(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_owned(v) for v in obj]
+    return obj
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict:
@@ -323,22 +341,43 @@ def _trim_log(path: Path, upto: int) -> None:
 
 
 # ----------------------------------------------------------------------------- train
+def _flat_update(policy: FlowMatchingPolicy, optimizer: torch.optim.Optimizer, ema: EMA | None) -> FlatUpdate | None:
+    """The optimiser's :class:`~ectlab.training.flat_update.FlatUpdate` (built on first use,
+    rebuilt when its state was replaced, e.g. by ``load_state_dict``), or None where the
+    per-tensor path must run (CUDA, a parameter without gradient, another optimiser, ...)."""
+    eng = getattr(optimizer, "_ectlab_flat_update", None)
+    if eng is not None and eng.matches(policy, optimizer, ema):
+        return eng
+    eng = FlatUpdate.build(policy, optimizer, ema)
+    optimizer._ectlab_flat_update = eng
+    return eng
+
+
 def train_step(policy: FlowMatchingPolicy, optimizer: torch.optim.Optimizer, scheduler, ema: EMA | None,
                batch: dict, loss_fn, generator: torch.Generator, grad_clip: float, step: int) -> dict:
     """One update (loss, backward, clipping, AdamW, scheduler, EMA); returns the log values
-    ``loss``, ``lr`` (used by this update), ``example_loss`` and ``grad_norm`` (before clipping)."""
+    ``loss``, ``lr`` (used by this update), ``example_loss`` and ``grad_norm`` (before clipping).
+
+    Clipping, AdamW and EMA run on flat buffers (:class:`~ectlab.training.flat_update.FlatUpdate`)
+    where supported, bit-identical to the per-tensor path (``clip_grad_norm_``,
+    ``optimizer.step()``, :meth:`EMA.update`) that runs otherwise; the implementation of
+    b70cc45 is kept in :mod:`ectlab.training.reference`."""
     lr = optimizer.param_groups[0]["lr"]
     res = loss_fn(policy, batch, generator)
     optimizer.zero_grad(set_to_none=True)
     res.loss.backward()
-    params = [p for p in policy.parameters() if p.grad is not None]
-    if grad_clip > 0:
-        gn = torch.nn.utils.clip_grad_norm_(params, grad_clip)
+    flat = _flat_update(policy, optimizer, ema)
+    if flat is not None:
+        gn = flat.step(grad_clip, step)
     else:
-        gn = torch.linalg.vector_norm(torch.stack([p.grad.detach().norm() for p in params]))
-    optimizer.step()
+        params = [p for p in policy.parameters() if p.grad is not None]
+        if grad_clip > 0:
+            gn = torch.nn.utils.clip_grad_norm_(params, grad_clip)
+        else:
+            gn = torch.linalg.vector_norm(torch.stack([p.grad.detach().norm() for p in params]))
+        optimizer.step()
     scheduler.step()
-    if ema is not None:
+    if flat is None and ema is not None:
         ema.update(policy, step)
     return {"loss": res.loss.item(), "lr": float(lr), "example_loss": res.example_loss.item(), "grad_norm": float(gn),
             "aux_loss": "" if res.aux is None else res.aux.item()}
