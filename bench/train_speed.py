@@ -24,7 +24,10 @@ same updates on the same batches; the CPU fast path must not change a bit).
     python bench/train_speed.py --recipe config/config.yaml --data results/demos/spatial/*.hdf5 \\
         --steps 40 --warmup 4                           # the main grid's model, recipe, batch, threads
 
-``--recipe CONFIG`` applies CONFIG's ``training.recipe`` (policy and train overrides, e.g.
+``--profile N`` adds torch.profiler's split of N updates of each implementation into data
+assembly, vision encoder, tokens, prefix / backbone, action model, loss, clipping, AdamW,
+EMA and scheduler (forward and backward; backward ops counted for the part whose forward
+op created them).  ``--recipe CONFIG`` applies CONFIG's ``training.recipe`` (policy and train overrides, e.g.
 ``proprio_features: [gripper_qpos]``, ``wrist_dropout: 0.5``), its ``training.batch_size``
 and ``training.threads`` (flags given explicitly win).  Instruction embeddings are random
 vectors (the speed does not depend on them), so the language model is not loaded.
@@ -81,6 +84,98 @@ def bit_identical(a: dict, b: dict) -> bool:
     return a == b
 
 
+PARTS = ("data assembly", "vision encoder", "tokens (lang / proprio / positions)", "prefix / backbone",
+         "action model", "loss", "zero_grad", "clip", "AdamW", "EMA", "clip + AdamW + EMA (flat)", "scheduler",
+         "unattributed")
+
+
+GRAD_PARTS = ("vision encoder", "tokens (lang / proprio / positions)", "prefix / backbone", "action model", "loss")
+
+
+def profile_split(run: dict, n: int) -> dict[str, tuple[float, float]]:
+    """{part: (forward or own ms, backward ms) per update} of ``n`` updates of a pipeline.
+
+    torch.profiler with ``record_function`` labels around the data assembly, the vision
+    encoder, the tokenizer, the observation encoder (prefix / backbone), the action model
+    (``velocity``), the loss, zero_grad, clipping, AdamW, the EMA, the flat update and the
+    scheduler (patched onto this run's objects for the duration); a backward op counts
+    for the part whose forward op created its autograd node (same sequence number).
+    Profiler overhead inflates small operations, so read the shares, not the times."""
+    from contextlib import ExitStack
+
+    from torch.profiler import ProfilerActivity, profile, record_function
+
+    import ectlab.training.flat_update as flat_update
+
+    def labelled(fn, name):
+        def wrapped(*a, **k):
+            with record_function("PART:" + name):
+                return fn(*a, **k)
+        return wrapped
+
+    policy, opt = run["policy"], run["opt"]
+    with ExitStack() as undo:
+        def patch(obj, attr, name):
+            had = attr in vars(obj)
+            old = getattr(obj, attr)
+            setattr(obj, attr, labelled(old, name))
+            undo.callback(lambda: setattr(obj, attr, old) if had else delattr(obj, attr))
+
+        patch(policy.tokenizer.vision, "forward", "vision encoder")
+        patch(policy.tokenizer, "forward", "tokens (lang / proprio / positions)")
+        patch(policy, "encode", "prefix / backbone")
+        patch(policy, "velocity", "action model")
+        patch(opt, "zero_grad", "zero_grad")
+        patch(opt, "step", "AdamW")
+        patch(run["sched"], "step", "scheduler")
+        patch(torch.nn.utils, "clip_grad_norm_", "clip")
+        patch(reference, "ema_update", "EMA")
+        patch(flat_update.FlatUpdate, "step", "clip + AdamW + EMA (flat)")
+        get_batch, loss_fn = run["get_batch"], run["loss_fn"]
+        run["get_batch"] = labelled(get_batch, "data assembly")
+        run["loss_fn"] = labelled(loss_fn, "loss")
+        undo.callback(lambda: run.update(get_batch=get_batch, loss_fn=loss_fn))
+        with profile(activities=[ProfilerActivity.CPU]) as prof:
+            for _ in range(n):
+                run["one"]()
+    events = sorted(prof.events(), key=lambda e: e.time_range.start)
+
+    def part_of(e) -> str | None:
+        while e is not None:
+            if e.name.startswith("PART:"):
+                return e.name[5:]
+            e = e.cpu_parent
+        return None
+
+    own = dict.fromkeys(PARTS, 0.0)
+    back = dict.fromkeys(PARTS, 0.0)
+    seq_part: dict[int, str] = {}
+    for e in events:
+        if e.name.startswith("PART:"):
+            inner = part_of(e.cpu_parent)
+            own[e.name[5:]] += e.cpu_time_total
+            if inner is not None:
+                own[inner] -= e.cpu_time_total
+        elif not e.name.startswith("autograd::engine") and e.sequence_nr >= 0:
+            # an op reports the autograd sequence number its node would get; the last op
+            # (in start order) reporting a number is the one that created that node
+            p = part_of(e)
+            if p in GRAD_PARTS:
+                seq_part[e.sequence_nr] = p
+    for e in events:
+        if e.name.startswith("autograd::engine::evaluate_function"):
+            back[seq_part.get(e.sequence_nr, "unattributed")] += e.cpu_time_total
+    return {k: (own[k] / 1000 / n, back[k] / 1000 / n) for k in PARTS if own[k] or back[k]}
+
+
+def print_split(name: str, split: dict[str, tuple[float, float]]) -> None:
+    total = sum(a + b for a, b in split.values())
+    print(f"profile of one update, {name} (torch.profiler; {total:.1f} ms attributed; % of it):")
+    print(f"  {'part':38s} {'fwd/own':>8s} {'bwd':>7s} {'share':>6s}")
+    for k, (a, b) in split.items():
+        print(f"  {k:38s} {a:8.2f} {b:7.2f} {100 * (a + b) / total:5.1f}%")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", nargs="*", default=None, help="HDF5 demo files (default: synthetic temp files)")
@@ -97,6 +192,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default 2, or the --recipe config's)")
     ap.add_argument("--device", default="auto")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--profile", type=int, default=0, metavar="N",
+                    help="also profile N updates of b70cc45 and current and print the split per part")
     args = ap.parse_args(argv)
 
     pol_kw: dict = {}
@@ -158,13 +255,15 @@ def main(argv: list[str] | None = None) -> int:
             sampler = PairSampler(pair_index, ds, cfg.batch_size, seed=args.seed)
         else:
             sampler = IndependentSampler(np.arange(len(ds)), cfg.batch_size, seed=args.seed)
-        step = [0]
+        run = {"policy": policy, "opt": opt, "sched": sched, "ema": ema, "gen": gen, "sampler": sampler,
+               "get_batch": get_batch, "loss_fn": loss_fn, "step_fn": step_fn, "step": 0}
 
         def one(batch=None) -> None:
-            b = batch_to(get_batch(sampler.sample(), gen), device) if batch is None else batch
-            step_fn(policy, opt, sched, ema, b, loss_fn, gen, cfg.grad_clip, step[0])
-            step[0] += 1
-        return {"policy": policy, "opt": opt, "ema": ema, "gen": gen, "sampler": sampler, "one": one}
+            b = batch_to(run["get_batch"](sampler.sample(), gen), device) if batch is None else batch
+            run["step_fn"](policy, opt, sched, ema, b, run["loss_fn"], gen, cfg.grad_clip, run["step"])
+            run["step"] += 1
+        run["one"] = one
+        return run
 
     old = make_run(lambda idx, gen: reference.get_batch(ds, idx, gen, *aug), reference.train_step)
     new = make_run(lambda idx, gen: ds.get_batch(idx, gen, *aug), train_step)
@@ -229,6 +328,9 @@ def main(argv: list[str] | None = None) -> int:
     n_up = args.warmup + args.steps
     print(f"b70cc45 and current after {n_up} updates each: weights, EMA, optimiser state and generator "
           f"{'bit-identical' if same else 'DIFFER'}")
+    if args.profile:
+        for name, run in (("b70cc45", old), ("current", new)):
+            print_split(name, profile_split(run, args.profile))
     if tmp is not None:
         tmp.cleanup()
     return 0 if same or device.type != "cpu" else 1
