@@ -158,3 +158,46 @@ layout_study:            # the fixed-budget layout study (paper Sec. 5.3, App. H
   unseen_min_distance: 0.08  # m: an unseen placement lies farther than this from its own position in every layout
   horizon: 300           # policy steps per episode (the expert's demos take about 120-145 steps)
   oracle_min_rate: 0.9   # the study's oracle check fails, naming the cell, below this oracle success
+
+rl:                      # RL post-training with PPO (paper App. G.4, pi-RL; ectlab.rl); target `rl`, NOT part of
+                         # `all`. Sized for about 20 CPU-minutes per arm on one core (estimated from per-chunk
+                         # timings: ~30 ms rollout + ~9 ms per PPO epoch per transition; not yet measured end to end)
+  arms:                  # imitation models post-trained: one job per (arch, method, seed) at data scale `scale`
+    - {arch: prefix, method: standard, seeds: [0]}
+    - {arch: prefix, method: ect_data, seeds: [0]}
+    - {arch: prefix, method: ect_loss, seeds: [0]}   # ECT data + ECT loss
+  scale: 100             # data scale of the models post-trained (each arm must be in training.grid)
+  n_envs: 8              # simulators in lockstep during a rollout
+  rollout_epochs: 5      # episodes per simulator and update: 40 fresh id-cell episodes per update
+  rollout_steps: 240     # policy steps per RL episode (ends earlier on success), as the paper
+  n_exec: null           # actions executed per chunk = one PPO transition (null: eval.n_exec)
+  updates: 20            # PPO updates; the curve has one training-time success point per update
+  flow_steps: 3          # stochastic Euler steps of the Flow-Noise chain (its log-prob is tractable)
+  noise_scale: 0.1       # sigma of the injected noise per flow step (normalised action units)
+  learn_noise: false     # true: sigma learnable per step and action dim, clamped to [noise_min, noise_max]
+  noise_min: 0.01
+  noise_max: 0.5
+  lr: 0.00003            # Adam learning rate of the policy
+  value_lr: 0.0003       # Adam learning rate of the value head
+  noise_lr: 0.0003       # Adam learning rate of log sigma (learn_noise only)
+  clip: 0.2              # PPO ratio clip
+  gamma: 0.99            # discount per chunk
+  gae_lambda: 0.95       # GAE lambda
+  value_coef: 0.5        # weight of the value loss
+  entropy_coef: 0.0      # entropy bonus (moves a learnable sigma only)
+  kl_coef: 0.0           # KL penalty to the imitation start (0 = off)
+  ppo_epochs: 4          # passes over each update's rollout
+  minibatch: 128         # transitions per optimiser step
+  grad_clip: 1.0         # global gradient-norm clip
+  ratio_level: chunk     # chunk: one ratio per chain (its full log-prob); dim: one per chunk entry
+  normalize_advantages: true
+  value_grad_encoder: false  # the value head reads a detached context (the value loss leaves the encoder alone)
+  critic_warmup: 0       # first N updates train the value head only
+  final_rollout: true    # one more rollout after the last update: the final training-time success
+  eval_num_steps: null   # Euler steps of the RL model's evaluation (null: the imitation model's own)
+  seed: 0                # RL seed (episodes, chain noise, minibatch order), shared by every arm
+  checkpoint_every: 1    # resume point interval (updates)
+  device: cpu            # where the policy runs (auto = CUDA when available; the simulators use the CPU)
+  threads: 1             # torch threads per RL job
+  mem_mb: 4000
+  runtime: 60            # minutes per RL job (cluster)

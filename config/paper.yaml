@@ -62,3 +62,19 @@ layout_study:            # the paper's UR5e sizes (App. H.1)
   steps: 30000
   batch_size: 64
   episodes: {id: 10, sem: 5, attribute: 5, unseen_pos: 10, unseen_obj_pos: 10, swap: 10}
+
+rl:                      # pi-RL as the paper runs it (App. G.4: RLinf's stock PPO recipe for pi0.5, one seed per arm)
+  arms:                  # Standard and ECT data (seed not stated; the first seed), the seed-42 ECT data + ECT loss checkpoint
+    - {arch: prefix, method: standard, seeds: [0]}
+    - {arch: prefix, method: ect_data, seeds: [0]}
+    - {arch: prefix, method: ect_loss, seeds: [42]}
+  n_envs: 64             # 64 environments
+  rollout_epochs: 8      # 8 rollout epochs ...
+  rollout_steps: 240     # ... of 240 steps per update
+  flow_steps: 3          # 3 flow steps with stochastic sampling
+  updates: 40            # 40 PPO epochs (RLinf's global steps: rollout + optimisation)
+  minibatch: 2048        # global batch 2048
+  device: auto           # a GPU when there is one (the simulators stay on the CPU)
+  mem_mb: 32000          # 64 x 8 episodes of 128 px observations are held for each update
+                         # not stated in the paper (config.yaml's values apply): noise scale, learning rates,
+                         # clip, GAE, PPO passes per update, value / entropy / KL weights

@@ -65,3 +65,11 @@ layout_study:            # tiny sizes: one demo per object and mirrored layout
   batch_size: 8
   episodes: {id: 1, sem: 1, attribute: 1, unseen_pos: 1, unseen_obj_pos: 1, swap: 1}
   horizon: 20            # policy steps per episode
+
+rl:                      # tiny PPO post-training: two envs, short episodes, two updates
+  n_envs: 2
+  rollout_epochs: 1
+  rollout_steps: 16      # policy steps per RL episode
+  updates: 2
+  ppo_epochs: 1
+  minibatch: 16

@@ -139,6 +139,25 @@ def _semantic_checks(cfg: dict) -> list[str]:
             f"config key 'mech.injection_rollouts': {mech['injection_rollouts']} rollouts per pair need as many "
             f"stored id episodes per task, but mech.episodes_per_task={mech['episodes_per_task']}"
         )
+    rl = cfg["rl"]
+    grid = {(g["arch"], g["method"], int(g["scale"]), int(s)) for g in tr["grid"] for s in g["seeds"]}
+    missing = [f"{a['arch']}/{a['method']}/s{rl['scale']}/seed{s}" for a in rl["arms"] for s in a["seeds"]
+               if (a["arch"], a["method"], int(rl["scale"]), int(s)) not in grid]
+    if missing:
+        problems.append(
+            f"config key 'rl.arms': {', '.join(missing)} not in training.grid (RL post-trains models of the grid)"
+        )
+    n_exec = rl["n_exec"] if rl["n_exec"] is not None else cfg["eval"]["n_exec"]
+    if n_exec > tr["horizon"]:
+        problems.append(
+            f"config key 'rl.n_exec': {n_exec} actions executed per chunk exceed the chunk length "
+            f"training.horizon={tr['horizon']}"
+        )
+    if not rl["noise_min"] <= rl["noise_scale"] <= rl["noise_max"]:
+        problems.append(
+            f"config key 'rl.noise_scale': {rl['noise_scale']} must lie in [rl.noise_min, rl.noise_max] = "
+            f"[{rl['noise_min']}, {rl['noise_max']}]"
+        )
     return problems
 
 
