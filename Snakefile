@@ -43,6 +43,7 @@ include: "workflow/rules/report.smk"
 include: "workflow/rules/export.smk"
 include: "workflow/rules/mech.smk"    # target `mech` (not part of `all`)
 include: "workflow/rules/layout.smk"  # target `layout_study` (part of `all` unless layout_study.in_all is false)
+include: "workflow/rules/rl.smk"      # target `rl` (not part of `all`)
 
 
 rule all:

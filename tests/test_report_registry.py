@@ -24,7 +24,7 @@ def test_every_artifact_has_a_caption_a_builder_and_its_own_files():
         assert callable(resolve(a.builder)), a.builder
         assert a.files and not (set(a.files.values()) & seen), a.name
         seen |= set(a.files.values())
-    assert {a.stage for a in ARTIFACTS.values()} == {1, 2, 3, 4, 5, 6, 7}
+    assert {a.stage for a in ARTIFACTS.values()} == {1, 2, 3, 4, 5, 6, 7, 8}
     with pytest.raises(KeyError, match="unknown table or figure 'nope'"):
         artifact("nope")
 

@@ -8,7 +8,8 @@ the workflow makes.
   table as CSV, Markdown and LaTeX;
 * :mod:`.tables` -- the paper tables (builders, displays, :func:`~.tables.make_table`);
 * :mod:`.swap_coverage` -- the swap-coverage table (layout distances of the Swap states);
-* :mod:`.figures` -- the paper figures (:func:`~.figures.make_figure`).
+* :mod:`.figures` -- the paper figures (:func:`~.figures.make_figure`);
+* :mod:`.pirl` -- RL post-training: the before / after table and the training curves.
 """
 from .registry import ARTIFACTS, Artifact, artifact, paper_figures, paper_tables
 

@@ -21,7 +21,7 @@ __all__ = ["Artifact", "ARTIFACTS", "STAGES", "artifact", "paper_tables", "paper
 
 #: stage number -> the report's subcategory
 STAGES = {1: "1 Demonstrations", 2: "2 Counterparts", 3: "3 Training", 4: "4 Evaluation", 5: "5 Paper",
-          6: "6 Mechanistic diagnostics", 7: "7 Layout study"}
+          6: "6 Mechanistic diagnostics", 7: "7 Layout study", 8: "8 RL post-training"}
 TABLE_EXTS = ("csv", "md", "tex")
 FIGURE_EXTS = ("png", "pdf")
 
@@ -152,6 +152,9 @@ _LIST = [
     _figure("layout_study_figure", 7, "layout_figure", "ectlab.layout_study.tables:layout_figure",
             file="layout_study"),
     _table("layout_probe", 7, "layout_probe_table", "ectlab.layout_study.probe:write_probe_table"),
+    # ---- stage 8: RL post-training (target `rl`, not part of `all`)
+    _table("pirl", 8, "rl_table", "ectlab.report.pirl:write_pirl_table", TABLE_EXTS),
+    _figure("rl_curves", 8, "rl_curves", "ectlab.report.pirl:rl_curves_figure"),
 ]
 
 #: name -> Artifact, in stage order

@@ -1,0 +1,169 @@
+# RL post-training (paper App. G.4, pi-RL): PPO fine-tuning of the imitation models of
+# `rl.arms` on the training tasks in fresh training-distribution (id-cell) scenes, never a
+# stored evaluation scene, with a sparse success reward and LIBERO-style termination
+# (ectlab.rl); the RL models evaluated on every cell with the same stored episodes as the
+# imitation models; the before / after table (tab. pirl) and the training-time success
+# curves.
+#
+# Target `rl`.  It is NOT part of `all`: it adds one long job per arm to the run budget.
+
+RL = config["rl"]
+
+
+def rl_jobs():
+    """(arch, method, scale, seed) of every RL job, in config order."""
+    return [(a["arch"], a["method"], RL["scale"], s) for a in RL["arms"] for s in a["seeds"]]
+
+
+def rl_model_dir(arch, method, scale, seed):
+    return f"results/rl/models/{arch}/{method}/s{scale}/seed{seed}"
+
+
+def rl_eval_path(arch, method, scale, seed, suite):
+    return f"results/rl/eval/{arch}/{method}/s{scale}/seed{seed}/{suite}.parquet"
+
+
+def rl_model_paths():
+    return [f"{rl_model_dir(*j)}/policy.pt" for j in rl_jobs()]
+
+
+def rl_curve_paths():
+    return [f"{rl_model_dir(*j)}/curve.csv" for j in rl_jobs()]
+
+
+def rl_eval_paths():
+    return [rl_eval_path(*j, s) for j in rl_jobs() for s in SUITES]
+
+
+def rl_block():
+    """The PPO settings an RL job reads: the `rl:` block, n_exec and settle steps resolved
+    from `eval` where the block leaves them."""
+    out = {k: v for k, v in RL.items() if k not in ("arms", "scale", "threads", "mem_mb", "runtime")}
+    out["n_exec"] = RL["n_exec"] if RL["n_exec"] is not None else EVAL["n_exec"]
+    out["settle_steps"] = EVAL["settle_steps"]
+    return out
+
+
+def rl_reserved():
+    """Stored-episode indices per task whose base scenes RL never draws: every index any
+    stored evaluation file (cells, probes, stress, mech) can use."""
+    return max(EVAL["episodes_per_task"], EVAL["probe_episodes_per_rule"], config["mech"]["episodes_per_task"])
+
+
+rule rl_train:
+    """PPO post-training of one imitation model: (arch, method, scale, seed)."""
+    input:
+        policy="results/models/{arch}/{method}/s{scale}/seed{seed}/policy.pt",
+        embeddings="results/language/embeddings.npz",
+    output:
+        policy="results/rl/models/{arch}/{method}/s{scale}/seed{seed}/policy.pt",
+        curve="results/rl/models/{arch}/{method}/s{scale}/seed{seed}/curve.csv",
+        config="results/rl/models/{arch}/{method}/s{scale}/seed{seed}/config.json",
+    log:
+        "results/logs/rl/train_{arch}_{method}_s{scale}_seed{seed}.log",
+    benchmark:
+        "results/benchmarks/rl/train_{arch}_{method}_s{scale}_seed{seed}.tsv"
+    wildcard_constraints:
+        arch="prefix|cross",
+        method="standard|ect_data|ect_loss|original_ect_loss",
+        scale=r"\d+",
+        seed=r"\d+",
+    threads: RL["threads"]
+    priority: 10  # a long training job: before any short job (README: Scheduling)
+    resources:
+        mem_mb=RL["mem_mb"],
+        runtime=RL["runtime"],
+    params:
+        code=code("rl_train.py"),
+        rl=rl_block(),
+        tasks=[list(t) for t in suite_tasks()],
+        seed=config["seed"],
+        image_size=config["sim"]["image_size"],
+        control_hz=config["sim"]["control_hz"],
+        physics_dt=config["sim"]["physics_dt"],
+        reserved=rl_reserved(),
+        model_info=lambda wc: {"arch": wc.arch, "method": wc.method, "scale": int(wc.scale), "seed": int(wc.seed)},
+        work_dir=lambda wc: f"results/work/rl/{wc.arch}_{wc.method}_s{wc.scale}_seed{wc.seed}",
+    script:
+        "../scripts/rl_train.py"
+
+
+rule rl_evaluate:
+    """Roll out one RL model on the stored episodes of one suite (every cell; as `evaluate`)."""
+    input:
+        policy="results/rl/models/{arch}/{method}/s{scale}/seed{seed}/policy.pt",
+        episodes=lambda wc: [episode_path(wc.suite, c) for c in EVAL["cells"]],
+        embeddings="results/language/embeddings.npz",
+    output:
+        "results/rl/eval/{arch}/{method}/s{scale}/seed{seed}/{suite}.parquet",
+    log:
+        "results/logs/rl/eval_{arch}_{method}_s{scale}_seed{seed}_{suite}.log",
+    benchmark:
+        "results/benchmarks/rl/eval_{arch}_{method}_s{scale}_seed{seed}_{suite}.tsv"
+    wildcard_constraints:
+        arch="prefix|cross",
+        method="standard|ect_data|ect_loss|original_ect_loss",
+        scale=r"\d+",
+        seed=r"\d+",
+    threads: EVAL["threads"]
+    resources:
+        mem_mb=EVAL["mem_mb"],
+        runtime=120,
+    params:
+        code=code("evaluate.py"),
+        model_info=lambda wc: {"arch": wc.arch, "method": wc.method, "scale": int(wc.scale), "seed": int(wc.seed),
+                               "stage": "rl"},
+        n_envs=EVAL["n_envs"],
+        n_exec=EVAL["n_exec"],
+        settle_steps=EVAL["settle_steps"],
+        terminate_on_success=EVAL["terminate_on_success"],
+        horizon=EVAL["horizon"],
+        torch_threads=EVAL["torch_threads"],
+        seed=config["seed"],
+    script:
+        "../scripts/evaluate.py"
+
+
+rule rl_table:
+    """Success per suite, model and cell before (the imitation model) and after RL, Wilson
+    intervals, and the RL - imitation difference with its Newcombe interval (tab. pirl)."""
+    input:
+        before=[eval_path(*j, s) for j in rl_jobs() for s in SUITES],
+        after=rl_eval_paths(),
+    output:
+        **outputs("pirl"),
+    log:
+        "results/logs/rl/table.log",
+    params:
+        code=code("rl_table.py"),
+        what="table",
+        alpha=config["stats"]["alpha"],
+    script:
+        "../scripts/rl_table.py"
+
+
+rule rl_curves:
+    """Training-time success per PPO update of every RL job, Wilson intervals."""
+    input:
+        rl_curve_paths(),
+    output:
+        **outputs("rl_curves"),
+    log:
+        "results/logs/rl/curves.log",
+    params:
+        code=code("rl_table.py"),
+        what="curves",
+        models=[list(j) for j in rl_jobs()],
+        alpha=config["stats"]["alpha"],
+    script:
+        "../scripts/rl_table.py"
+
+
+rule rl:
+    """Target: every RL model, its curve, its records on every cell, the table and the curves figure."""
+    input:
+        rl_model_paths(),
+        rl_curve_paths(),
+        rl_eval_paths(),
+        rules.rl_table.output,
+        rules.rl_curves.output,
