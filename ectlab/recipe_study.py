@@ -123,6 +123,11 @@ def paper_inputs(recipe: dict) -> dict:
 
 FIRST_STEP_RECIPES.update({f"{k}_paper_inputs": paper_inputs(FIRST_STEP_RECIPES[k])
                            for k in ("fs_aux", "fs_early5", "fs_aux_early5")})
+# The ECT-loss controls on the stage-C recipe (on the adopted recipe ECT data + ECT loss
+# collapsed to 8/70 ID, where a control has nothing to split)
+for _k, _tr in (("pairs_balanced", {"pair_sampling": "balanced"}), ("pairs_mean", {"pair_reduction": "mean"})):
+    _b = FIRST_STEP_RECIPES["fs_aux_early5"]
+    FIRST_STEP_RECIPES[f"fs_aux_early5_{_k}"] = {**_b, "train": {**_b["train"], **_tr}}
 RECIPES.update(FIRST_STEP_RECIPES)
 
 
