@@ -1,5 +1,6 @@
 # ectlab default configuration -- sized so that `snakemake -j2 all` runs the whole study
-# (13 policies, six cells, every table and figure) on 2 CPU cores in about 80 minutes:
+# (13 policies, six cells, every table and figure, the layout study) on 2 CPU cores (last
+# measured: 115 minutes at 997037d before the layout study joined `all`; see README Results):
 # the Spatial (two tasks) and Goal (five tasks) suites, the paper's two core suites, 20
 # trained demos per task.  config/paper.yaml holds the paper's scale (four suites x ten tasks, 50 demos).
 # Schema (types, ranges, defaults): ectlab/schemas/config.schema.json
@@ -81,14 +82,20 @@ training:                # the flow-matching policies (paper Sec. 5.1, App. A, G
   warmup_steps: 300      # warm-up updates
   ema_decay: 0.99        # EMA of the weights, used for evaluation (0 disables)
   validate_every: 1000   # validate the EMA weights on the held-out split every N updates (and at the end)
-  recipe:                # the training recipe every grid job shares, chosen by the recipe study
-                         # (docs/recipe_study.md) on ID success and offline probes only
-    policy:              # PolicyConfig overrides (also: vision_coords, d_model, ...)
+  recipe:                # the training recipe every grid job shares (and the layout study's and mech's models),
+                         # chosen by the recipe studies on ID success and offline probes only:
+                         # docs/recipe_study.md, then docs/first_step_study.md (the default tasks)
+    policy:              # PolicyConfig overrides (also: vision_coords, vision_keypoints, time_beta_alpha, ...)
       proprio_features: [gripper_qpos]   # proprio = gripper opening only: absolute EEF pose and joints
                                          # let ECT policies tell mirrored branches apart without the image
-    train:               # TrainConfig overrides (also: color_jitter, shift_pad, ...)
+      aux_head: grasp_place              # auxiliary head on the action expert's conditioning: the demo's grasp
+                                         # and release TCP positions (training labels only, never an input)
+    train:               # TrainConfig overrides (also: color_jitter, flow_draws, agent_dropout, pair_sampling, ...)
       wrist_dropout: 0.5 # blank the wrist image of half the training examples, so the agent view must
                          # carry the branch choice (ECT data ID 26/40 vs 15/40 without; Standard 32/40)
+      aux_weight: 0.25   # weight of the auxiliary loss
+      early_steps: 16    # first-step focus: the first chunk (t < 16) of every demo drawn 5x as often;
+      early_weight: 5.0  # with the auxiliary head: ECT data ID 51/70 vs 9/70, t = 0 branch accuracy 0.94 vs 0.71
   horizon: 16            # action-chunk length H
   checkpoint_every: 1000 # resume point interval
   device: auto           # auto = CUDA when available

@@ -274,9 +274,13 @@ def test_recipe_registry_and_study_table():
         pol = {k: list(v) if isinstance(v, tuple) else v for k, v in r["policy"].items()}
         validate_config({"training": {"recipe": {"policy": pol, "train": r["train"]}}})
         assert r["data"] == "default" or r["data"] in DATA_VARIANTS, name
-    # the adopted default is the recipe study's winner
+    # the adopted default is the first-step study's winner (docs/first_step_study.md)
+    win = RECIPES["fs_aux_early5"]
     assert validate_config({})["training"]["recipe"] == {
-        "policy": {"proprio_features": ["gripper_qpos"]}, "train": {"wrist_dropout": 0.5}}
+        "policy": {k: list(v) if isinstance(v, tuple) else v for k, v in win["policy"].items()},
+        "train": win["train"]}
+    from ectlab.config import load_config
+    assert load_config("config/config.yaml")["training"]["recipe"] == validate_config({})["training"]["recipe"]
     res = [{"recipe": "a", "arch": "prefix", "method": "standard", "seed": 0, "steps": 10, "cpu_minutes_train": 1.0,
             "id": {"spatial": {"n": 10, "successes": 7}, "goal": {"n": 10, "successes": 9}},
             "validation": {"branch_acc": 0.5}},
