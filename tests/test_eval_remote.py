@@ -383,3 +383,52 @@ def test_a_failing_served_policy_sends_its_traceback(served):
         pol.act(batch_obs(2), ["a", "b"], keys=[(k, 1) for k, _ in keys])
     time.sleep(0.2)
     assert any("error: ValueError: the policy broke on purpose" in ln for ln in srv.lines), srv.lines
+
+
+# ----------------------------------------------------------------------------- openpi's own client
+OPENPI_PYTHON = os.environ.get("ECTLAB_OPENPI_PYTHON")
+
+
+@pytest.mark.skipif(not OPENPI_PYTHON, reason="set ECTLAB_OPENPI_PYTHON to a Python with openpi-client installed")
+def test_openpis_own_client_gets_the_chunks_ectlab_computes(tiny_checkpoint, tmp_path):
+    """openpi-client's WebsocketClientPolicy (its own venv, numpy < 2), unmodified, against
+    ``python -m ectlab.serve`` on a tiny checkpoint with an API key: the metadata arrives,
+    and every ``infer`` returns the chunk the in-process adapter computes for that
+    observation (one row, no episode key: what openpi's LIBERO client sends)."""
+    from ectlab.serve import load_served_policy
+    ckpt, emb = tiny_checkpoint
+    obs = batch_obs(4, seed=5)
+    prompts = ["a", "b", "put the bowl on the plate", "c"]
+    state = np.concatenate([obs[k] for k in ("ee_pos", "ee_quat", "gripper_qpos", "joint_pos")], axis=1)
+    np.savez(tmp_path / "obs.npz", image=obs["agentview_rgb"], wrist_image=obs["eye_in_hand_rgb"], state=state,
+             prompt=np.array(prompts, dtype=np.str_))
+    proc, url, lines = _serve_subprocess(["--checkpoint", ckpt, "--embeddings", emb, "--seed", "3",
+                                          "--api-key-env", "ECTLAB_TEST_KEY"], {"ECTLAB_TEST_KEY": "s3cret"})
+    try:
+        port = url.rsplit(":", 1)[1]
+        script = REPO / "ectlab" / "eval" / "openpi_client_check.py"
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        res = subprocess.run([OPENPI_PYTHON, "-P", str(script), "--port", port, "--obs", str(tmp_path / "obs.npz"),
+                              "--api-key-env", "ECTLAB_TEST_KEY"], capture_output=True, text=True, timeout=300,
+                             env={**env, "ECTLAB_TEST_KEY": "s3cret"})
+        deadline = time.monotonic() + 10                     # the client exits without a close frame
+        while time.monotonic() < deadline and not any("connection " in ln for ln in lines):
+            time.sleep(0.05)
+    finally:
+        _stop(proc)
+    assert res.returncode == 0, res.stderr[-3000:]
+    out = json.loads(res.stdout)
+    assert out["versions"]["openpi-client"] == "0.1.2" and out["versions"]["numpy"].startswith("1.")
+    meta = out["metadata"]
+    assert meta["action_dim"] == 7 and meta["image_size"] == 32 and meta["action_horizon"] == 4
+    assert meta["ectlab"]["keys"] == list(wire.DEFAULT_KEYS)
+    local = load_served_policy(checkpoint=ckpt, embeddings=[emb], seed=3)
+    got = np.array(out["actions"], dtype=np.float32)
+    assert got.shape == (4, 4, 7) and out["dtype"] == ["<f4"]
+    for i in range(4):
+        row = {k: v[i:i + 1] for k, v in obs.items()}
+        want = local.act(row, [prompts[i]])[0]               # a request of one row, no episode key
+        np.testing.assert_array_equal(got[i], want)              # float32 both ways: bit for bit
+    assert not np.allclose(got[0], got[1])                   # the observations matter
+    conn = [ln for ln in lines if "connection " in ln]
+    assert len(conn) == 1 and "4 requests (4 rows)" in conn[0], lines
