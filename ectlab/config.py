@@ -140,13 +140,6 @@ def _semantic_checks(cfg: dict) -> list[str]:
             f"stored id episodes per task, but mech.episodes_per_task={mech['episodes_per_task']}"
         )
     rl = cfg["rl"]
-    grid = {(g["arch"], g["method"], int(g["scale"]), int(s)) for g in tr["grid"] for s in g["seeds"]}
-    missing = [f"{a['arch']}/{a['method']}/s{rl['scale']}/seed{s}" for a in rl["arms"] for s in a["seeds"]
-               if (a["arch"], a["method"], int(rl["scale"]), int(s)) not in grid]
-    if missing:
-        problems.append(
-            f"config key 'rl.arms': {', '.join(missing)} not in training.grid (RL post-trains models of the grid)"
-        )
     n_exec = rl["n_exec"] if rl["n_exec"] is not None else cfg["eval"]["n_exec"]
     if n_exec > tr["horizon"]:
         problems.append(
@@ -159,6 +152,19 @@ def _semantic_checks(cfg: dict) -> list[str]:
             f"[{rl['noise_min']}, {rl['noise_max']}]"
         )
     return problems
+
+
+def rl_arm_problems(cfg: dict) -> list[str]:
+    """The ``rl.arms`` that are not models of ``training.grid`` (RL post-trains grid models).
+    Checked when RL jobs are planned (workflow/rules/rl.smk), not by :func:`validate_config`,
+    so that a grid without those models still runs every other target."""
+    rl, tr = cfg["rl"], cfg["training"]
+    grid = {(g["arch"], g["method"], int(g["scale"]), int(s)) for g in tr["grid"] for s in g["seeds"]}
+    missing = [f"{a['arch']}/{a['method']}/s{rl['scale']}/seed{s}" for a in rl["arms"] for s in a["seeds"]
+               if (a["arch"], a["method"], int(rl["scale"]), int(s)) not in grid]
+    if missing:
+        return [f"config key 'rl.arms': {', '.join(missing)} not in training.grid (RL post-trains models of the grid)"]
+    return []
 
 
 def validate_config(cfg: dict) -> dict:

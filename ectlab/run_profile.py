@@ -39,7 +39,7 @@ STAGE_LABELS = {
     "probes": "stress_*, probe_*, mech readout/patching/injection",
     "reports": "labels, tables, figures, everything else",
 }
-TRAINING_RULES = frozenset({"train", "layout_train", "mech_train"})
+TRAINING_RULES = frozenset({"train", "layout_train", "mech_train", "rl_train"})
 PROBE_RULES = frozenset({"mech_readout", "mech_patching", "mech_injection"})
 DATA_RULES = frozenset({
     "demos", "counterparts", "pair_index", "data_subsets", "natural_pairs",
@@ -88,6 +88,8 @@ BENCHMARK_RULES = (
     ("mech/readout_", "mech_readout"),
     ("mech/patching_", "mech_patching"),
     ("mech/injection_", "mech_injection"),
+    ("rl/train_", "rl_train"),
+    ("rl/eval_", "rl_evaluate"),
 )
 
 

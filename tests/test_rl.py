@@ -278,8 +278,12 @@ def test_rl_config_block_is_validated():
     cfg = validate_config({})
     assert cfg["rl"]["flow_steps"] == 3 and cfg["rl"]["n_exec"] is None
     assert RLConfig.from_block({**cfg["rl"], "n_exec": 8}).episodes_per_update == 40
-    with pytest.raises(ConfigError, match="rl.arms.*not in training.grid"):
-        validate_config({"rl": {"arms": [{"arch": "cross", "method": "ect_loss", "seeds": [0]}]}})
+    from ectlab.config import rl_arm_problems
+    bad = validate_config({"rl": {"arms": [{"arch": "cross", "method": "ect_loss", "seeds": [0]}]}})
+    assert re.search("rl.arms.*cross/ect_loss/s100/seed0.*not in training.grid", rl_arm_problems(bad)[0])
+    assert rl_arm_problems(cfg) == []
+    # a grid without the RL arms is still a valid config: only planning RL jobs checks them
+    validate_config({"training": {"grid": [{"arch": "prefix", "method": "standard", "scale": 50, "seeds": [0]}]}})
     with pytest.raises(ConfigError, match="rl.nenvs': unknown key"):
         validate_config({"rl": {"nenvs": 4}})
     with pytest.raises(ConfigError, match="rl.noise_scale"):

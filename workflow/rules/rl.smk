@@ -50,10 +50,21 @@ def rl_reserved():
     return max(EVAL["episodes_per_task"], EVAL["probe_episodes_per_rule"], config["mech"]["episodes_per_task"])
 
 
+def rl_start_model(wc):
+    """The imitation model an RL job starts from; the `rl.arms` must be grid models (checked
+    here, when RL jobs are planned, so that other targets never depend on the rl block)."""
+    from ectlab.config import ConfigError, rl_arm_problems
+
+    problems = rl_arm_problems(config)
+    if problems:
+        raise ConfigError("\n".join(problems))
+    return f"results/models/{wc.arch}/{wc.method}/s{wc.scale}/seed{wc.seed}/policy.pt"
+
+
 rule rl_train:
     """PPO post-training of one imitation model: (arch, method, scale, seed)."""
     input:
-        policy="results/models/{arch}/{method}/s{scale}/seed{seed}/policy.pt",
+        policy=rl_start_model,
         embeddings="results/language/embeddings.npz",
     output:
         policy="results/rl/models/{arch}/{method}/s{scale}/seed{seed}/policy.pt",
