@@ -2,7 +2,8 @@
 #   pip install snakemake-executor-plugin-slurm
 #   snakemake --profile profiles/slurm --configfile config/paper.yaml all
 # Every rule's threads, mem_mb and runtime come from the rules (and so from the config:
-# training.mem_mb / runtime / gpus, eval.mem_mb, ...); set your account and partitions here.
+# training.mem_mb / runtime / gpus, eval.mem_mb, rl.mem_mb / runtime, ...); set your account
+# and partitions here.  Not yet run under SLURM (issue 24): check it on your cluster first.
 executor: slurm
 jobs: 200
 latency-wait: 60
@@ -13,8 +14,19 @@ default-resources:
   mem_mb: 4000
   runtime: 60                     # minutes
 set-resources:
+  # The training jobs run on a GPU node (training.device / rl.device: auto picks CUDA):
+  # the main grid, the mech diagnosis models, the layout study's models, the RL arms.
   train:
-    slurm_partition: "gpu"        # training runs on a GPU node (device: auto picks CUDA)
+    slurm_partition: "gpu"
+    gres: "gpu:1"
+  mech_train:
+    slurm_partition: "gpu"
+    gres: "gpu:1"
+  layout_train:
+    slurm_partition: "gpu"
+    gres: "gpu:1"
+  rl_train:
+    slurm_partition: "gpu"
     gres: "gpu:1"
   evaluate:
     runtime: 240
