@@ -1,8 +1,11 @@
 # ectlab default configuration -- sized so that `snakemake -j2 all` runs the whole study
-# (13 policies, six cells, every table and figure, the layout study) on 2 CPU cores (last
-# measured: 115 minutes at 997037d before the layout study joined `all`; see README Results):
-# the Spatial (two tasks) and Goal (five tasks) suites, the paper's two core suites, 20
-# trained demos per task.  config/paper.yaml holds the paper's scale (four suites x ten tasks, 50 demos).
+# (13 policies, six cells, every table and figure, the layout study) on 2 CPU cores: the
+# Spatial (two tasks) and Goal (five tasks) suites, the paper's two core suites, 20 trained
+# demos per task.  The current `all` has not been timed.  The last measured wall time, 115
+# minutes at 997037d on a shared 2-core machine, is of an older pipeline: before the layout
+# study joined `all` (60 CPU-minutes more, measured on its own) and before the current
+# training recipe (docs/results.md).  config/paper.yaml holds the paper's scale (four suites
+# x ten tasks, 50 demos).  What each key means: config/README.md.
 # Schema (types, ranges, defaults): ectlab/schemas/config.schema.json
 # Check a file with:  python -m ectlab.config check config/config.yaml
 
@@ -125,7 +128,7 @@ stats:                   # statistics of the paper tables and figures (paper App
   main_scale: 100        # data scale (% of demos) of the main tables
 
 mech:                    # mechanistic diagnostics (paper Sec. 4, App. D); target `mech`, NOT part of `all`
-                         # (the default run is already at its 2-core time budget)
+                         # (a diagnostic with models of its own, 36 CPU-minutes measured at 29e5ad9; docs/mech.md)
   suite: goal            # suite of the diagnosis models (must be one of `suites`)
   tasks: 10              # the diagnosis models train on the first N tasks of the suite: N readout candidates
   archs: [prefix, cross] # one Standard diagnosis model per family (100% data, the training recipe above)
@@ -138,7 +141,7 @@ mech:                    # mechanistic diagnostics (paper Sec. 4, App. D); targe
 
 layout_study:            # the fixed-budget layout study (paper Sec. 5.3, App. H.1: the UR5e analog) and the
                          # CALVIN analog on its multi-layout data (ectlab.layout_study); target `layout_study`
-                         # (about 60 CPU-minutes at these sizes, one seed: see README)
+                         # (60 CPU-minutes measured at 29e5ad9 at these sizes, one seed: docs/layout_study.md)
   in_all: true           # build it as part of `all` (false: only `snakemake layout_study` builds it)
   budget: 64             # B: demonstrations per main model (multiple of 16: 4 objects x 4 layouts). Standard:
                          # B/4 per object in the original layout; ECT: B/16 per object in each of the 4 layouts

@@ -1,4 +1,5 @@
-# ectlab smoke configuration -- one task per suite, two demos, tiny images.
+# ectlab smoke configuration -- one task per suite, three demos per task (2 trained on + 1 held
+# out), 32 px images, 4 training updates.
 # Runs the whole DAG in minutes on a laptop:
 #   snakemake -j2 all --configfile config/smoke.yaml
 # Keys not given here come from config/config.yaml (Snakemake merges the two).

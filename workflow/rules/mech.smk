@@ -4,8 +4,9 @@
 # the scene-matched readout of the executed task, single-call patching and persistent
 # injection -- with their tables and the readout figure.
 #
-# Target `mech`.  It is NOT part of `all`: the default run is already at its time budget on
-# two CPU cores, and these jobs add two trainings, their rollouts and the injection grid.
+# Target `mech`.  It is NOT part of `all`, by choice: a diagnostic with models of its own (two
+# more trainings, their rollouts and the injection grid; 36 CPU-minutes measured at 29e5ad9),
+# kept out so that `all` is the main study and the layout study (docs/mech.md).
 
 MECH = config["mech"]
 MECH_SUITE = MECH["suite"]
@@ -120,7 +121,7 @@ rule mech_train:
     wildcard_constraints:
         arch="prefix|cross",
     threads: config["training"]["threads"]
-    priority: 10  # a training job: before any short job (README: Scheduling)
+    priority: 10  # a training job: before any short job (docs/performance.md: Scheduling)
     resources:
         mem_mb=config["training"]["mem_mb"],
         runtime=config["training"]["runtime"],
