@@ -6,7 +6,7 @@
 rerun-incomplete: true
 
 # Scheduling overhead of Snakemake's own process (issue 22; measured with
-# bench/scheduler_overhead.py, numbers in the README).  Snakemake 9's job rate limiter
+# bench/scheduler_overhead.py, numbers in docs/performance.md).  Snakemake 9's job rate limiter
 # (default 100 jobs / 1 s) re-runs the scheduling pass one timespan after every pass that
 # leaves ready jobs waiting, and every finished job starts one more such timer chain, so
 # with many ready jobs waiting for the two cores the master made tens of passes per

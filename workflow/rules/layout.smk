@@ -238,7 +238,7 @@ rule layout_train:
         model="|".join(LAYOUT_MODELS),
         seed=r"\d+",
     threads: config["training"]["threads"]
-    priority: 10  # after the main grid's training, before any short job (README: Scheduling)
+    priority: 10  # after the main grid's training, before any short job (docs/performance.md: Scheduling)
     resources:
         mem_mb=config["training"]["mem_mb"],
         runtime=config["training"]["runtime"],

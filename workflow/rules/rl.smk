@@ -80,7 +80,7 @@ rule rl_train:
         scale=r"\d+",
         seed=r"\d+",
     threads: RL["threads"]
-    priority: 10  # a long training job: before any short job (README: Scheduling)
+    priority: 10  # a long training job: before any short job (docs/performance.md: Scheduling)
     resources:
         mem_mb=RL["mem_mb"],
         runtime=RL["runtime"],

@@ -137,7 +137,7 @@ rule train:
         scale=r"\d+",
         seed=r"\d+",
     threads: config["training"]["threads"]
-    priority: 20  # main-grid training first: the longest jobs, and the most rollouts wait on them (README: Scheduling)
+    priority: 20  # main-grid training first: the longest jobs, and the most rollouts wait on them (docs/performance.md: Scheduling)
     resources:
         mem_mb=config["training"]["mem_mb"],
         runtime=config["training"]["runtime"],
