@@ -64,7 +64,8 @@ def test_headline_is_taken_from_the_block_verbatim(tmp_path):
     head = headline_of(section, "docs/cell_success.png")
     assert head.startswith("Measured wall time") and "**42 minutes**" in head and "`abc1234`" in head
     assert "| counterfactual_main |" in head and "](docs/cell_success.png)" in head
-    assert "five_cell" not in head and "oracle_check" not in head and "| training |" not in head
+    assert "| training | 2 | 3.0 |" in head
+    assert "five_cell" not in head and "oracle_check" not in head
     # every paragraph of the headline but the relinked figure is in the block as it stands
     for para in head.strip().split("\n\n"):
         assert para.replace("](docs/cell_success.png)", "](cell_success.png)") in section
