@@ -128,3 +128,14 @@ def _anchors(md: Path) -> set[str]:
     """GitHub's heading anchors of a Markdown file (lower case, punctuation dropped, spaces to hyphens)."""
     heads = re.findall(r"^#+ (.+)$", re.sub(r"```.*?```", "", md.read_text(), flags=re.S), flags=re.M)
     return {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-") for h in heads}
+
+
+def test_every_repository_path_the_docs_name_exists():
+    """A file of the checkout named in the README or the docs (`ectlab/...py`, `tests/...`, `bench/...`,
+    `config/...`, `docs/...`, `workflow/...`, `profiles/...`) exists, so a moved module shows up here."""
+    files = [ROOT / "README.md", ROOT / "config" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    # a file (with an extension) or a folder (trailing slash); not a Gymnasium id such as ectlab/goal_03-v0
+    pattern = r"`((?:ectlab|tests|bench|config|docs|workflow|profiles)/[\w/-]*(?:\.\w+|/))(?:::\w+)?`"
+    for f in files:
+        for path in re.findall(pattern, f.read_text()):
+            assert (ROOT / path).exists(), f"{f.relative_to(ROOT)} names {path}, which does not exist"
