@@ -96,3 +96,17 @@ def test_drawer_opens_with_expert():
         env.step(f.action(env))
         f.advance(env)
     assert env.joint_value("cabinet_slide") > 0.12
+
+
+def test_step_without_observation_is_the_same_step():
+    """step(a, observe=False) (what the rollout runner does between chunk starts) leaves the
+    simulator in exactly the state step(a) does, and returns nothing."""
+    a_env, b_env = ManipulationEnv(_scene(), render=False), ManipulationEnv(_scene(), render=False)
+    a_env.reset(), b_env.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        act = rng.uniform(-1, 1, size=7)
+        assert isinstance(a_env.step(act), dict)
+        assert b_env.step(act, observe=False) is None
+    assert np.array_equal(a_env.get_state(), b_env.get_state())
+    assert all(np.array_equal(v, b_env.observe()[k]) for k, v in a_env.observe().items())

@@ -89,6 +89,7 @@ class ManipulationEnv:
         self._tcp = m.site(robot.TCP_SITE).id
         self._jacp = np.zeros((3, m.nv))
         self._jacr = np.zeros((3, m.nv))
+        self._damp = (IK_DAMPING ** 2) * np.eye(6)   # the DLS damping term, built once
         self._scratch = mujoco.MjData(m)     # kinematics-only copy for the IK iterations
         self._qpos0 = m.qpos0.copy()         # initial qpos: objects at the scene's layout
         self._renderer = None
@@ -183,13 +184,14 @@ class ManipulationEnv:
                                   rotation_error(r_goal, sd.site_xmat[self._tcp].reshape(3, 3))])
             mujoco.mj_jacSite(m, sd, self._jacp, self._jacr, self._tcp)
             jac = np.vstack([self._jacp[:, self._arm_dof], self._jacr[:, self._arm_dof]])
-            jjt = jac @ jac.T + (IK_DAMPING ** 2) * np.eye(6)
+            jjt = jac @ jac.T + self._damp
             q = q + jac.T @ np.linalg.solve(jjt, err)
             sd.qpos[self._arm_qpos] = q
         return q
 
-    def step(self, action: np.ndarray) -> dict:
-        """Apply one 7-D action for one control step and return the observation."""
+    def step(self, action: np.ndarray, observe: bool = True) -> dict | None:
+        """Apply one 7-D action for one control step and return the observation (None with
+        ``observe=False``: a caller that reads no observation this step skips assembling it)."""
         a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
         if a.shape != (7,):
             raise ValueError(f"action must have shape (7,), got {a.shape}")
@@ -201,7 +203,7 @@ class ManipulationEnv:
         # observations, predicates and a later set_state() all agree exactly
         mujoco.mj_forward(self.model, self.data)
         self.t += 1
-        return self.observe()
+        return self.observe() if observe else None
 
     # ------------------------------------------------------------------ observation
     def proprio(self) -> dict:

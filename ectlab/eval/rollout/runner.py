@@ -154,7 +154,7 @@ class EpisodeRunner:
         if policy and self.first_close[0] is None and a[6] > FIRST_CLOSE_THRESHOLD:
             name, d = _nearest_object(env)
             self.first_close = (self.t, name, d)
-        env.step(a)
+        env.step(a, observe=False)     # the policy reads observations at chunk starts only (run)
         self.t += 1
         if policy:
             self.policy_steps += 1
