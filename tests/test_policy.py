@@ -182,3 +182,33 @@ def test_normalizer_roundtrip():
     m2 = make_policy(PolicyConfig(arch="prefix", **TINY))
     m2.load_state_dict(m.state_dict())
     assert m2.normalizer.get_stats() == m.normalizer.get_stats()
+
+
+@pytest.mark.parametrize("guidance", [1.0, 1.5])
+def test_sampling_cache_is_bit_identical(tiny, guidance):
+    """sample_actions reuses per-observation work across the Euler steps (velocity_fn: the
+    cross family's per-block cross-attention keys / values); its chunks equal, bit for bit, an
+    Euler loop calling the plain velocity() each step."""
+    import dataclasses
+    policy, cfg = tiny
+    if guidance != 1.0:
+        policy.cfg = dataclasses.replace(cfg, guidance_weight=guidance)
+    batch = make_batch(cfg, b=4)
+    noise = torch.randn(4, cfg.horizon, cfg.action_dim, generator=torch.Generator().manual_seed(1))
+    with torch.inference_mode():
+        got = policy.sample_actions(batch, noise=noise, num_steps=4)
+        ctx = policy.encode(batch)
+        if guidance != 1.0:
+            blank = dict(batch)
+            blank["agentview_rgb"] = torch.zeros_like(batch["agentview_rgb"])
+            unc = policy.encode(blank)
+
+            def vel(a, t):
+                vu = policy.velocity(unc, a, t)
+                return vu + guidance * (policy.velocity(ctx, a, t) - vu)
+        else:
+            def vel(a, t):
+                return policy.velocity(ctx, a, t)
+        ref = policy.normalizer.unnormalize_actions(flow.euler_integrate(vel, noise, 4))
+    policy.cfg = cfg
+    assert torch.equal(got, ref)

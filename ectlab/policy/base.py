@@ -104,6 +104,11 @@ class FlowMatchingPolicy(nn.Module):
             raise ValueError("this policy has no auxiliary head (policy.aux_head = 'none')")
         return self.aux(*self.context_kv(context))
 
+    def velocity_fn(self, context: Any):
+        """``v(a_t, t)`` for one context, called once per Euler step by :meth:`sample_actions`;
+        a subclass may precompute there what does not depend on (a_t, t) (same values)."""
+        return lambda a, t: self.velocity(context, a, t)
+
     # ------------------------------------------------------------------ training
     def loss(self, batch: dict, noise: torch.Tensor | None = None, t: torch.Tensor | None = None,
              generator: torch.Generator | None = None) -> torch.Tensor:
@@ -185,11 +190,12 @@ class FlowMatchingPolicy(nn.Module):
             blank[CAMERA_KEYS[0]] = torch.zeros_like(batch[CAMERA_KEYS[0]])
             uncond = self.encode(blank)
 
+            vel_u, vel_c = self.velocity_fn(uncond), self.velocity_fn(context)
+
             def vel(a, t):
-                vu = self.velocity(uncond, a, t)
-                return vu + w * (self.velocity(context, a, t) - vu)
+                vu = vel_u(a, t)
+                return vu + w * (vel_c(a, t) - vu)
         else:
-            def vel(a, t):
-                return self.velocity(context, a, t)
+            vel = self.velocity_fn(context)
         a1 = flow.euler_integrate(vel, noise, num_steps or self.cfg.num_inference_steps)
         return a1 if normalized else self.normalizer.unnormalize_actions(a1)

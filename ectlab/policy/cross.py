@@ -51,12 +51,20 @@ class DiTBlock(nn.Module):
         self.norm2 = nn.LayerNorm(d, elementwise_affine=False)
         self.mlp = MLP(d, mlp_hidden)
 
-    def forward(self, x: torch.Tensor, feats: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+    def feature_kv(self, feats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The cross-attention keys and values of ``feats`` (B, P, D), each (B, h, P, d): they do
+        not depend on (a_t, t), so sampling computes them once per observation."""
+        k, v = (split_heads(z, self.n_heads) for z in self.cross_kv(feats).chunk(2, -1))
+        return k, v
+
+    def forward(self, x: torch.Tensor, feats: torch.Tensor, c: torch.Tensor,
+                kv: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+        """``kv``: :meth:`feature_kv` of ``feats``, when already computed (same values)."""
         sh1, sc1, g1, sh2, sc2, g2 = self.ada(F.silu(c)).chunk(6, dim=-1)          # each (B, D)
         q, k, v = (split_heads(z, self.n_heads) for z in self.qkv(_modulate(self.norm1(x), sh1, sc1)).chunk(3, -1))
         x = x + g1[:, None] * self.self_out(merge_heads(F.scaled_dot_product_attention(q, k, v)))
         q = split_heads(self.cross_q(self.norm_x(x)), self.n_heads)                 # (B, h, H, d)
-        k, v = (split_heads(z, self.n_heads) for z in self.cross_kv(feats).chunk(2, -1))   # (B, h, P, d)
+        k, v = self.feature_kv(feats) if kv is None else kv                          # (B, h, P, d)
         x = x + self.cross_out(merge_heads(F.scaled_dot_product_attention(q, k, v)))
         return x + g2[:, None] * self.mlp(_modulate(self.norm2(x), sh2, sc2))
 
@@ -93,15 +101,23 @@ class CrossPolicy(FlowMatchingPolicy):
         kv = split_heads(features, self.cfg.n_heads)
         return kv, kv
 
-    def velocity(self, features: torch.Tensor, a_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        """features (B, P, D); a_t (B, H, A); t (B,) -> velocity (B, H, A)."""
+    def velocity(self, features: torch.Tensor, a_t: torch.Tensor, t: torch.Tensor,
+                 feature_kv: list | None = None) -> torch.Tensor:
+        """features (B, P, D); a_t (B, H, A); t (B,) -> velocity (B, H, A). ``feature_kv``: the
+        blocks' :meth:`DiTBlock.feature_kv` of ``features``, precomputed (:meth:`velocity_fn`)."""
         h = a_t.shape[1]
         c = self.time_mlp(sinusoidal_embedding(t, self.cfg.d_model).to(a_t.dtype))     # (B, D)
         x = self.action_in(a_t) + self.action_pos[:h]                                   # (B, H, D)
-        for blk in self.blocks:
-            x = blk(x, features, c)
+        for i, blk in enumerate(self.blocks):
+            x = blk(x, features, c, None if feature_kv is None else feature_kv[i])
         shift, scale = self.final_ada(F.silu(c)).chunk(2, dim=-1)
         return self.action_out(_modulate(self.final_norm(x), shift, scale))
+
+    def velocity_fn(self, features: torch.Tensor):
+        """``v(a_t, t)`` for one feature sequence, the blocks' cross-attention keys and values
+        computed once and reused by every Euler step (bit-identical to :meth:`velocity`)."""
+        kv = [blk.feature_kv(features) for blk in self.blocks]
+        return lambda a, t: self.velocity(features, a, t, feature_kv=kv)
 
     def forward(self, batch: dict, a_t: torch.Tensor, t: torch.Tensor,
                 features: torch.Tensor | None = None) -> torch.Tensor:
