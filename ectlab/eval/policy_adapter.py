@@ -71,7 +71,7 @@ class FlowPolicyAdapter:
         for j in range(b):
             g = torch.Generator().manual_seed(derive_seed(self.seed, *(keys[j] if keys else ("row", j))))
             noise[j] = torch.randn(cfg.horizon, cfg.action_dim, generator=g)
-        with torch.no_grad():
+        with torch.inference_mode():     # no autograd bookkeeping at all (no_grad still tracks versions)
             a = self.policy.sample_actions(batch, num_steps=self.num_steps, noise=noise)
         return a.float().cpu().numpy()
 
