@@ -170,6 +170,7 @@ def main() -> None:
     ap.add_argument("--n-exec", type=int, default=8)
     ap.add_argument("--horizon", type=int, default=None)
     ap.add_argument("--torch-threads", type=int, default=1)
+    ap.add_argument("--json", default=None, help="also write the figures and a digest of the records here")
     ap.add_argument("--clock", choices=("cpu", "wall"), default="cpu",
                     help="cpu: this process's CPU time (default; robust to a busy machine); wall: perf_counter")
     args = ap.parse_args()
@@ -189,6 +190,16 @@ def main() -> None:
     steps = sum(r["steps"] for r in recs)
     report(f"breakdown ({args.clock} clock)", t, total, len(recs), steps, wall)
     print(f"  success {sum(r['success'] for r in recs)}/{len(recs)}")
+    if args.json:
+        import hashlib
+        import json
+        import pickle
+        digest = hashlib.sha256(pickle.dumps([sorted(r.items()) for r in recs])).hexdigest()
+        with open(args.json, "w") as f:
+            json.dump({"t": t, "total": total, "wall": wall, "episodes": len(recs), "steps": steps,
+                       "success": [bool(r["success"]) for r in recs], "records_sha256": digest,
+                       "records": [{k: v for k, v in r.items() if not k.startswith("_")} for r in recs]}, f,
+                      default=str)
 
 
 if __name__ == "__main__":
