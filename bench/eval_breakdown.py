@@ -161,7 +161,7 @@ def report(label: str, t: dict, wall: float, n_eps: int, steps: int, real: float
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    root = "/work/main/results"
+    root = "results"     # run from the repository root (or pass the paths)
     ap.add_argument("--checkpoint", default=f"{root}/first_step_study/fs_aux_early5/prefix_standard_seed0")
     ap.add_argument("--embeddings", default=f"{root}/language/embeddings.npz")
     ap.add_argument("--episodes", default=f"{root}/episodes/goal/id.hdf5")

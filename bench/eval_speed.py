@@ -17,6 +17,11 @@ Policies (``--policy``):
          instruction embeddings are fixed random vectors, so MiniLM is not loaded);
   a checkpoint path via ``--checkpoint`` (loaded with load_policy_checked) overrides both.
 
+``--breakdown [args]`` instead runs ``bench/eval_breakdown.py`` (one episode's cost split into
+physics, rendering, controller, checks, policy inference and overhead against the physical
+limit physics + render, on a trained checkpoint and stored episodes; its ``--help`` lists the
+arguments).
+
 Usage:  python bench/eval_speed.py [--policy mlp|flow] [--episodes 16] [--n-envs 8]
         [--workers 2] [--horizon 120] [--n-exec 8] [--image-size 64] [--torch-threads N]
         [--checkpoint PATH]
@@ -93,6 +98,12 @@ def run(policy, eps, n_envs, workers, horizon, n_exec):
 
 
 def main() -> None:
+    import sys
+    if "--breakdown" in sys.argv[1:]:
+        sys.argv.remove("--breakdown")
+        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+        import eval_breakdown
+        return eval_breakdown.main()
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--policy", choices=("mlp", "flow"), default="mlp")
     ap.add_argument("--arch", choices=("prefix", "cross"), default="prefix")

@@ -153,3 +153,31 @@ def test_adapter_with_a_stored_table_rejects_an_unembedded_text():
     ad = FlowPolicyAdapter(policy=None, embed=lambda ts: calls.append(ts) or np.ones((len(ts), 384)),
                            embeddings={"a": np.zeros(384, np.float32)})
     assert ad._lang(["a", "b"])[1].sum() == 384 and calls == [["b"]]
+
+
+@pytest.mark.parametrize("arch", ["prefix", "cross"])
+def test_throughput_changes_leave_records_identical(episodes, monkeypatch, arch):
+    """The evaluation-throughput changes (issue 22 item 3) change no record, bit for bit, at an
+    unchanged batch composition: a random flow policy of each family rolled out with them, and
+    with the previous behaviour restored (every control step assembles an observation;
+    sampling calls the plain velocity() each Euler step, no per-chunk caching)."""
+    import torch
+
+    from ectlab.eval.rollout import FlowPolicyAdapter
+    from ectlab.policy import PolicyConfig, make_policy
+    from ectlab.policy.base import FlowMatchingPolicy
+    from ectlab.sim.env import ManipulationEnv
+    torch.manual_seed(0)
+    pol = make_policy(PolicyConfig(arch=arch, image_size=32, d_model=32, n_heads=2, vision_channels=(8, 16),
+                                   num_inference_steps=3)).eval()
+
+    def embed(texts):
+        return np.stack([np.full(384, 0.01 * len(t), dtype=np.float32) for t in texts])
+    cfg = RolloutConfig(horizon=16, settle_steps=2, n_exec=4, n_envs=3)
+    new = evaluate(FlowPolicyAdapter(pol, embed=embed, seed=3), episodes, cfg, model_info=MODEL)
+    step = ManipulationEnv.step
+    monkeypatch.setattr(ManipulationEnv, "step", lambda self, a, observe=True: step(self, a))
+    monkeypatch.setattr(type(pol), "velocity_fn", FlowMatchingPolicy.velocity_fn)
+    old = evaluate(FlowPolicyAdapter(pol, embed=embed, seed=3), episodes, cfg, model_info=MODEL)
+    assert new == old
+    assert new[0]["traj"] != new[1]["traj"]
