@@ -31,6 +31,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from .io.atomic import atomic_path
 from .demos import EpisodeRecorder, write_demo
 from .io import demo_names, load_scene, open_demo_file
 from .expert import replay_path
@@ -150,13 +151,13 @@ def build_counterparts(demo_path: str, out_path: str, pairs_path: str, summary_p
     until the cap, which dominated the stage's cost.
     """
     t0 = time.time()
-    out, tmp = Path(out_path), Path(str(out_path) + ".partial")
+    out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
     counts = {t.name: {"attempted": 0, "kept": 0, "failed": 0, "raised": 0} for t in transforms}
     failures, pairs, disc = [], [], {t.name: {"abs_diff": [], "rot_equal": [], "grip_equal": []}
                                      for t in transforms}
     support = []     # (transform or "original", mean lateral action over the first 10 steps)
-    with open_demo_file(demo_path) as src, h5py.File(tmp, "w") as dst:
+    with open_demo_file(demo_path) as src, atomic_path(out) as tmp, h5py.File(tmp, "w") as dst:
         suite, task = str(src.attrs["suite"]), str(src.attrs["task"])
         instruction = str(src.attrs["instruction"])
         goals = [tuple(g) for g in json.loads(src.attrs["goals"])]
@@ -224,7 +225,6 @@ def build_counterparts(demo_path: str, out_path: str, pairs_path: str, summary_p
         dst.attrs["total"] = int(sum(int(data[n].attrs["num_samples"]) for n in data))
         dst.attrs["n_demos"] = k
         dst.attrs["transforms"] = json.dumps([json.loads(t.to_json()) for t in transforms])
-    os.replace(tmp, out)
     import pandas as pd
     pd.DataFrame(pairs, columns=list(PAIR_COLUMNS)).to_csv(pairs_path, index=False)
     # discrepancy samples of every kept counterpart (rounded), pooled later across tasks

@@ -208,7 +208,8 @@ def run_one(recipe: str, method: str = "standard", arch: str = "prefix", seed: i
     from .eval.rollout import FlowPolicyAdapter, RolloutConfig, evaluate
     from .language import load_embeddings
     from .training.pipeline import grid_train_config
-    from .training.train import load_policy, train
+    from .training.checkpoint import load_policy
+    from .training.train import train
     cfg = study_config(config_path, protocol)
     rec = RECIPES[recipe]
     root = data_root(rec["data"], out)
@@ -251,7 +252,7 @@ def revalidate(out: str = "results/recipe_study", missing_only: bool = True) -> 
     import torch
     from .language import load_embeddings
     from .training.config import TrainConfig
-    from .training.train import load_policy
+    from .training.checkpoint import load_policy
     from .training.validation import build_validation_set, validate
     torch.set_num_threads(1)
     emb = load_embeddings("results/language/embeddings.npz")
@@ -281,7 +282,7 @@ def eval_id(policy_path, cfg: dict, suites: Sequence[str] | None = None, n_exec:
     from .eval.cells import load_episodes
     from .eval.rollout import FlowPolicyAdapter, RolloutConfig, evaluate
     from .language import load_embeddings
-    from .training.train import load_policy
+    from .training.checkpoint import load_policy
     ev = cfg["eval"]
     torch.set_num_threads(1)
     adapter = FlowPolicyAdapter(load_policy(policy_path), embeddings=load_embeddings("results/language/embeddings.npz"),

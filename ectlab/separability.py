@@ -110,7 +110,7 @@ def separability_table(pair_index: str, alpha: float = 0.05) -> pd.DataFrame:
     """:func:`separability_rows` of a pair-index CSV (paths as written, or relative to it)."""
     from pathlib import Path
     from .training.samplers import read_pair_index
-    from .training.train import resolve_pair_path
+    from .io.paths import resolve_pair_path
     df = read_pair_index(pair_index)
     base = Path(pair_index).parent
     df = df.assign(source_file=[resolve_pair_path(p, base) for p in df["source_file"]],

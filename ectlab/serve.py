@@ -230,7 +230,7 @@ def load_served_policy(*, checkpoint: str | None = None, policy: str | None = No
     if checkpoint is not None:
         from .eval.policy_adapter import FlowPolicyAdapter, load_policy_checked
         from .language import load_embeddings
-        from .training.train import load_policy
+        from .training.checkpoint import load_policy
         table: dict | None = None
         for p in embeddings:
             table = {**(table or {}), **load_embeddings(p)}

@@ -182,7 +182,7 @@ def test_resume_at_an_update_boundary_gives_identical_weights(tmp_path):
 
 
 def test_rl_checkpoint_is_a_policy_checkpoint(tmp_path):
-    from ectlab.training.train import load_checkpoint, load_policy
+    from ectlab.training.checkpoint import load_checkpoint, load_policy
     ag = agent_for(toy_policy(0), noise_scale=0.2)
     cfg = RLConfig(n_envs=4, updates=1, ppo_epochs=1, minibatch=4, lr=1e-3, noise_scale=0.2, eval_num_steps=3,
                    final_rollout=False)

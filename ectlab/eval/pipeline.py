@@ -64,7 +64,7 @@ def evaluate_model(*, policy_path: str, episode_files, embeddings: str, out_path
                    torch_threads: int, seed: int) -> dict:
     """Roll out one checkpoint on the stored episodes of one suite; write the parquet records.
     ``embeddings``: one embeddings file or several (merged)."""
-    from ..training.train import load_policy
+    from ..training.checkpoint import load_policy
     policy = load_policy_checked(policy_path, lambda p: load_policy(p, use_ema=True))
     adapter = FlowPolicyAdapter(policy, embeddings=_embedding_table(embeddings), seed=seed)
     eps = [e for p in episode_files for e in load_episodes(p)]
@@ -90,7 +90,7 @@ def model_filmstrips(*, policy_path: str, episode_files, embeddings: str, out_di
     Same rollout settings and noise as :func:`evaluate_model`, so a strip shows the rollout
     that the records score."""
     from ..language import load_embeddings
-    from ..training.train import load_policy
+    from ..training.checkpoint import load_policy
     from .rollout import save_filmstrips
     policy = load_policy_checked(policy_path, lambda p: load_policy(p, use_ema=True))
     adapter = FlowPolicyAdapter(policy, embeddings=load_embeddings(embeddings), seed=seed)

@@ -97,5 +97,5 @@ def load_policy_checked(path: str | os.PathLike, loader: Callable[[Path], Any] |
 
 
 def _default_loader(path: Path):
-    from ..training.train import load_policy
+    from ..training.checkpoint import load_policy
     return FlowPolicyAdapter(load_policy(path))

@@ -85,7 +85,7 @@ import h5py
 import numpy as np
 
 from ..demos import IMAGE_KEYS, OBS_KEYS
-from ..io import DemoFileError, demo_names, open_demo_file
+from ..io import DemoFileError, demo_names, open_demo_file, resolve_pair_path
 from ..io import as_str as _str
 from ..sim.robot import JOINT_NAMES
 
@@ -354,15 +354,6 @@ def _scan_files(paths: Sequence[str], kind: str) -> tuple[list[_Episode], dict[s
     return episodes, rates
 
 
-def _resolve(p: str, base: Path) -> str:
-    """A pair-index path as written if it exists, else relative to the index's directory
-    (as the training code resolves them)."""
-    if os.path.exists(p) or os.path.isabs(p):
-        return p
-    alt = base / p
-    return str(alt) if alt.exists() else p
-
-
 def read_pair_links(pair_index: str | os.PathLike) -> dict[tuple[str, str], tuple[str, str, str]]:
     """(canonical counterpart file, counterpart demo) -> (canonical source file, source demo,
     transform) for every row of a pair-index CSV (``ectlab.counterparts.PAIR_COLUMNS``)."""
@@ -380,8 +371,8 @@ def read_pair_links(pair_index: str | os.PathLike) -> dict[tuple[str, str], tupl
         raise ExportError(f"pair index lacks the columns {missing}: {p}")
     links: dict = {}
     for sf, sd, cf, cd, tr in zip(*(df[c] for c in need)):
-        key = (os.path.realpath(_resolve(cf, p.parent)), cd)
-        val = (os.path.realpath(_resolve(sf, p.parent)), sd, tr)
+        key = (os.path.realpath(resolve_pair_path(cf, p.parent)), cd)
+        val = (os.path.realpath(resolve_pair_path(sf, p.parent)), sd, tr)
         if links.get(key, val) != val:
             raise ExportError(f"pair index lists counterpart {cf}:{cd} twice with different sources: {p}")
         links[key] = val

@@ -4,6 +4,8 @@ here, so that the file knowledge lives in one place.
 * :mod:`.attrs`     HDF5 attribute decoding (``bytes`` -> ``str``, JSON attributes);
 * :mod:`.demos`     demo and counterpart files (robomimic layout, ``ectlab.demos``):
                     opening with named errors, demo names in natural order, scenes and layouts;
+* :mod:`.paths`     pair-index paths (:func:`resolve_pair_path`: as written, else relative to the index);
+* :mod:`.atomic`    atomic writes (a temporary name beside the target, renamed when complete);
 * :mod:`.episodes`  evaluation-episode files (``ectlab.eval.cells.save_episodes``): opening
                     with named errors, episode names, the planar layout of a stored scene,
                     the instruction texts the stored episodes deliver.
@@ -15,8 +17,11 @@ h5py and the standard library only (the simulator's ``Scene`` lazily, in :func:`
 from .attrs import as_str, json_attr
 from .demos import (DemoFileError, demo_layout, demo_names, demo_sort_key, iter_demos, load_scene,
                     open_counterpart_file, open_demo_file)
+from .atomic import atomic_path, atomic_write_bytes, atomic_write_json, atomic_write_text, partial_path
 from .episodes import EpisodeFileError, delivered_texts, episode_names, open_episode_file, scene_layout
+from .paths import resolve_pair_path
 
 __all__ = ["as_str", "json_attr", "DemoFileError", "demo_layout", "demo_names", "demo_sort_key", "iter_demos",
            "load_scene", "open_counterpart_file", "open_demo_file", "EpisodeFileError", "episode_names",
-           "open_episode_file", "scene_layout", "delivered_texts"]
+           "open_episode_file", "scene_layout", "delivered_texts", "resolve_pair_path", "atomic_path",
+           "atomic_write_bytes", "atomic_write_json", "atomic_write_text", "partial_path"]

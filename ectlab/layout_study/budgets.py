@@ -53,6 +53,7 @@ from typing import Mapping
 
 import numpy as np
 
+from ..io.atomic import atomic_path
 from ..seeding import derive_seed
 from .family import (BASE_LAYOUT, LAYOUT_CELLS, LAYOUT_NAMES, SWAP_PAIR, TASKS, coinciding_layouts, nominal_scene,
                      swap_scene)
@@ -166,11 +167,9 @@ def write_selections(demo_files: Mapping[tuple[str, str], str], out_json: str, *
     doc = {"budget": int(budget), "seed": int(seed), "excluded_layouts": excl,
            "selections": {s: {demo_files[k]: v for k, v in sel[s].items()} for s in SELECTIONS}}
     os.makedirs(os.path.dirname(os.path.abspath(out_json)), exist_ok=True)
-    tmp = f"{out_json}.partial"
-    with open(tmp, "w") as fh:
+    with atomic_path(out_json) as tmp, open(tmp, "w") as fh:
         json.dump(doc, fh, indent=1, sort_keys=True)
         fh.write("\n")
-    os.replace(tmp, out_json)
     return doc
 
 

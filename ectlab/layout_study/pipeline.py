@@ -15,6 +15,7 @@ import shutil
 from pathlib import Path
 from typing import Sequence
 
+from ..io.atomic import atomic_path
 from ..policy.config import PolicyConfig
 from ..training.config import TrainConfig
 from .budgets import MODELS, read_selection
@@ -32,9 +33,8 @@ def write_layout_natural_pairs(selections_json: str, selection: str, out_csv: st
     if df.empty:
         raise ValueError(f"{selections_json}/{selection}: no natural pairs (same instruction, different layout)")
     os.makedirs(os.path.dirname(os.path.abspath(out_csv)), exist_ok=True)
-    tmp = f"{out_csv}.partial"
-    df.to_csv(tmp, index=False)
-    os.replace(tmp, out_csv)
+    with atomic_path(out_csv) as tmp:
+        df.to_csv(tmp, index=False)
     return df
 
 
@@ -84,7 +84,7 @@ def pool_summary(policy_path: str | os.PathLike) -> dict:
     """Training pool of a checkpoint: original / counterpart demos, examples (timesteps),
     updates, batch size and epochs over the pool (``updates * batch_size / examples``, the
     paper's CALVIN budget measure)."""
-    from ..training.train import load_checkpoint
+    from ..training.checkpoint import load_checkpoint
     ck = load_checkpoint(policy_path)
     ex, cfg = ck.get("extra") or {}, ck["config"]
     n = int(ex.get("n_examples", 0))

@@ -102,7 +102,7 @@ def probe_model(policy_path: str, selections: str, selection: str, embeddings: s
     """:func:`layout_probe` of one trained model on one selection of a selections file."""
     from ..language import load_embeddings
     from ..training.dataset import DemoDataset
-    from ..training.train import load_policy
+    from ..training.checkpoint import load_policy
     from .budgets import read_selection
     sel = read_selection(selections, selection)
     files = sorted(sel)

@@ -6,21 +6,22 @@ import os
 from pathlib import Path
 from typing import Sequence
 
+from ..io.atomic import atomic_path
+
 MODEL_FIELDS = ("arch", "method", "scale", "seed")
 
 
 def _load_policy(path: str):
     from ..eval.rollout import load_policy_checked
-    from ..training.train import load_policy
+    from ..training.checkpoint import load_policy
     return load_policy_checked(path, lambda p: load_policy(p, use_ema=True))
 
 
 def _write(df, out_path: str | os.PathLike) -> Path:
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".partial")
-    df.to_parquet(tmp, engine="pyarrow", index=False)
-    os.replace(tmp, out)
+    with atomic_path(out) as tmp:
+        df.to_parquet(tmp, engine="pyarrow", index=False)
     return out
 
 

@@ -78,7 +78,7 @@ class FlowActorCritic(nn.Module):
 
     ``policy`` keeps its own parameters and buffers (normaliser); :attr:`policy` is what the
     RL checkpoint stores as the model weights, loadable by
-    :func:`ectlab.training.train.load_policy`.
+    :func:`ectlab.training.checkpoint.load_policy`.
     """
 
     def __init__(self, policy: FlowMatchingPolicy, flow_steps: int = 3, noise_scale: float = 0.1,

@@ -8,8 +8,8 @@ the RL result.
 
 Outputs in ``out_dir``:
 
-* ``policy.pt`` -- :func:`ectlab.training.train.save_checkpoint`'s format: ``model`` holds the
-  policy's weights (``ema`` is None, so :func:`~ectlab.training.train.load_policy` and the
+* ``policy.pt`` -- :func:`ectlab.training.checkpoint.save_checkpoint`'s format: ``model`` holds the
+  policy's weights (``ema`` is None, so :func:`~ectlab.training.checkpoint.load_policy` and the
   evaluation read them as any trained policy); ``optimizer`` the RL Adam state, ``step`` the
   number of PPO updates done, ``config`` / ``policy_config`` the start model's training
   configuration (``policy_config.num_inference_steps`` replaced by ``cfg.eval_num_steps``
@@ -38,9 +38,10 @@ from typing import Callable
 
 import torch
 
+from ..io.atomic import atomic_path
 from ..seeding import derive_seed
 from ..training.config import TrainConfig
-from ..training.train import load_checkpoint, save_checkpoint
+from ..training.checkpoint import load_checkpoint, save_checkpoint
 from .agent import FlowActorCritic
 from .config import RLConfig
 from .ppo import Rollout, make_optimizer, ppo_update
@@ -65,13 +66,11 @@ class _ConstantLR:
 
 
 def _write_curve(path: Path, rows: list[dict]) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    with tmp.open("w", newline="") as f:
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=CURVE_FIELDS, extrasaction="ignore")
         w.writeheader()
         for r in rows:
             w.writerow({k: r.get(k, "") for k in CURVE_FIELDS})
-    os.replace(tmp, path)
 
 
 def _comparable(d: dict) -> dict:

@@ -1,7 +1,7 @@
 """RL post-training as the workflow runs it: one job per (arch, method, scale, seed).
 
 The start is the imitation checkpoint's EMA weights (what its evaluation rolled out,
-:func:`ectlab.training.train.load_policy`); the job trains in a work directory that
+:func:`ectlab.training.checkpoint.load_policy`); the job trains in a work directory that
 survives an interrupted job (a rerun resumes at the last update boundary,
 :func:`ectlab.rl.loop.run_ppo`) and copies ``policy.pt``, ``curve.csv`` and
 ``config.json`` to the declared outputs when it has finished.
@@ -9,13 +9,13 @@ survives an interrupted job (a rerun resumes at the last update boundary,
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import shutil
 from pathlib import Path
 
 import torch
 
+from ..io.atomic import atomic_write_json
 from ..seeding import derive_seed
 from .config import RLConfig
 
@@ -32,7 +32,8 @@ def build_agent(start_policy: str | os.PathLike, cfg: RLConfig):
     """(agent at the start weights, the start model's TrainConfig, the start checkpoint)."""
     from ..eval.policy_adapter import load_policy_checked
     from ..training.config import TrainConfig
-    from ..training.train import load_checkpoint, load_policy, resolve_device
+    from ..training.checkpoint import load_checkpoint, load_policy
+    from ..training.train import resolve_device
     from .agent import FlowActorCritic
     dev = resolve_device(cfg.device)
     policy = load_policy_checked(start_policy, lambda p: load_policy(p, use_ema=True, device=dev))
@@ -78,9 +79,7 @@ def rl_job(*, start_policy: str, embeddings, rl: dict, tasks: list, master_seed:
         collector.close()
     meta = {"rl": cfg.to_dict(), "tasks": [list(t) for t in tasks], "master_seed": int(master_seed),
             "start": start_info, "model": dict(model_info or {}), "summary": summary}
-    tmp = work / "config.json.partial"
-    tmp.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, work / "config.json")
+    atomic_write_json(work / "config.json", meta, indent=2, sort_keys=True)
     if summary["finished"]:
         for key, name in (("policy", "policy.pt"), ("curve", "curve.csv"), ("config", "config.json")):
             if key in outputs:

@@ -62,6 +62,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
+from ..io.atomic import atomic_path
 from ..io import as_str as _s
 from ..io import demo_names, demo_sort_key, open_demo_file
 from ..seeding import derive_seed
@@ -225,7 +226,6 @@ def write_natural_pairs(demo_paths: Sequence[str], subsets_json: str, out_csv: s
     df = build_natural_pairs(list(demo_paths), [chosen[p] for p in demo_paths], seed=seed,
                              min_displacement=min_displacement, partners_per_demo=partners_per_demo)
     os.makedirs(os.path.dirname(os.path.abspath(out_csv)), exist_ok=True)
-    tmp = f"{out_csv}.partial"
-    df.to_csv(tmp, index=False)
-    os.replace(tmp, out_csv)
+    with atomic_path(out_csv) as tmp:
+        df.to_csv(tmp, index=False)
     return df

@@ -2,7 +2,7 @@
 
 Outputs in ``out_dir``:
 
-* ``policy.pt``     checkpoint (see :func:`save_checkpoint`): weights, EMA weights,
+* ``policy.pt``     checkpoint (see :func:`ectlab.training.checkpoint.save_checkpoint`): weights, EMA weights,
   optimiser, scheduler, step, RNG states, normalisation stats, resolved config.
 * ``log.csv``       one row per update: step, loss, lr, example_loss, grad_norm, aux_loss
   (the auxiliary head's unweighted loss; empty without one).
@@ -19,7 +19,7 @@ Optimiser: AdamW (decay on weight matrices only), linear warm-up then cosine dec
 ``lr * final_lr_ratio`` (:func:`lr_factor`), global-norm gradient clipping.  EMA: a
 shadow copy of the parameters updated after every step with decay
 ``min(ema_decay, (1 + k) / (10 + k))`` (k = update index), buffers copied; the EMA
-weights are what :func:`load_policy` returns by default.  On CPU, clipping, AdamW and the
+weights are what :func:`ectlab.training.checkpoint.load_policy` returns by default.  On CPU, clipping, AdamW and the
 EMA run on flat buffers (:mod:`ectlab.training.flat_update`, about 30 tensor operations
 per update instead of about 800), bit-identical to the per-tensor path;
 :mod:`ectlab.training.reference` keeps the b70cc45 implementation that the tests and
@@ -50,12 +50,15 @@ from typing import Mapping
 import numpy as np
 import torch
 
-from ..policy import FlowMatchingPolicy, PolicyConfig, make_policy
+from ..io.atomic import atomic_write_json
+from ..io.paths import resolve_pair_path
+from ..policy import FlowMatchingPolicy, make_policy
 from ..progress import Progress
 from ..seeding import derive_seed
 from .config import PAIRED_MODES, TrainConfig
 from .dataset import DemoDataset, batch_to, path_key
 from .aux_targets import normalized_example_targets
+from .checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from .flat_update import FlatUpdate
 from .losses import ect_pair_loss, standard_loss
 from .samplers import IndependentSampler, PairSampler, early_weights, read_pair_index
@@ -139,14 +142,6 @@ def _demo_names(path: str) -> list[str]:
         return demo_names(f)
 
 
-def resolve_pair_path(p: str, base: Path) -> str:
-    """A pair-index path as written if it exists, else relative to the index's directory."""
-    if os.path.exists(p) or os.path.isabs(p):
-        return p
-    alt = base / p
-    return str(alt) if alt.exists() else p
-
-
 def build_training_data(cfg: TrainConfig, embeddings: Mapping[str, np.ndarray] | None = None,
                         embed_fn=None) -> TrainingData:
     """Load the demos ``cfg.mode`` needs and build its sampler.
@@ -228,87 +223,6 @@ def build_training_data(cfg: TrainConfig, embeddings: Mapping[str, np.ndarray] |
     return TrainingData(ds, sampler, n_orig, ds.num_demos - n_orig)
 
 
-# ----------------------------------------------------------------------------- checkpoints
-def _rng_state(gen: torch.Generator, sampler) -> dict:
-    np_state = np.random.get_state()
-    return {
-        "sampler": sampler.state_dict(),
-        "generator": gen.get_state(),
-        "torch": torch.get_rng_state(),
-        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
-        "numpy": [np_state[0], np_state[1].tolist(), int(np_state[2]), int(np_state[3]), float(np_state[4])],
-        "python": random.getstate(),
-    }
-
-
-def _set_rng_state(state: dict, gen: torch.Generator, sampler) -> None:
-    sampler.load_state_dict(state["sampler"])
-    gen.set_state(state["generator"])
-    torch.set_rng_state(state["torch"])
-    if state.get("cuda") and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
-    n = state["numpy"]
-    np.random.set_state((n[0], np.asarray(n[1], dtype=np.uint32), n[2], n[3], n[4]))
-    random.setstate(_tuplify(state["python"]))
-
-
-def _tuplify(x):
-    return tuple(_tuplify(v) for v in x) if isinstance(x, (list, tuple)) else x
-
-
-def save_checkpoint(path: str | os.PathLike, *, policy: FlowMatchingPolicy, ema: EMA | None,
-                    optimizer: torch.optim.Optimizer, scheduler, step: int, rng: dict, cfg: TrainConfig,
-                    extra: dict | None = None, inputs: dict[str, str] | None = None) -> None:
-    """Write ``policy.pt`` atomically: a dict with keys ``model``, ``ema`` (or None),
-    ``optimizer``, ``scheduler``, ``step``, ``rng``, ``norm_stats``, ``config``,
-    ``policy_config``, ``format``, ``extra`` and ``inputs`` (content digests of the input
-    files, :func:`input_digests`).  Loadable with ``weights_only=True``."""
-    path = Path(path)
-    ckpt = {
-        "format": "ectlab.policy/1",
-        "model": policy.state_dict(),
-        "ema": None if ema is None else _owned(ema.state_dict()),
-        "optimizer": _owned(optimizer.state_dict()),
-        "scheduler": scheduler.state_dict(),
-        "step": int(step),
-        "rng": rng,
-        "norm_stats": policy.normalizer.get_stats().to_dict(),
-        "config": cfg.to_dict(),
-        "policy_config": cfg.policy.to_dict(),
-        "extra": extra or {},
-        "inputs": dict(inputs or {}),
-    }
-    tmp = path.with_name(path.name + ".partial")
-    torch.save(ckpt, tmp)
-    os.replace(tmp, path)
-
-
-def _owned(obj):
-    """``obj`` with every tensor cloned: the optimiser's and EMA's state tensors are views
-    into :class:`~ectlab.training.flat_update.FlatUpdate`'s flat buffers, and a checkpoint
-    stores each tensor on its own (as it did before the flat update)."""
-    if isinstance(obj, torch.Tensor):
-        return obj.detach().clone()
-    if isinstance(obj, dict):
-        return {k: _owned(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_owned(v) for v in obj]
-    return obj
-
-
-def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict:
-    return torch.load(path, map_location=map_location, weights_only=True)
-
-
-def load_policy(path: str | os.PathLike, use_ema: bool = True, device: str | torch.device = "cpu") -> FlowMatchingPolicy:
-    """Policy from a ``policy.pt`` (EMA weights when present and ``use_ema``), in eval mode."""
-    ckpt = load_checkpoint(path)
-    policy = make_policy(PolicyConfig.from_dict(ckpt["policy_config"]))
-    state = ckpt["ema"] if (use_ema and ckpt.get("ema") is not None) else ckpt["model"]
-    policy.load_state_dict(state)
-    return policy.to(device).eval()
-
-
 # ----------------------------------------------------------------------------- misc outputs
 def package_versions() -> dict[str, str | None]:
     out: dict[str, str | None] = {}
@@ -321,9 +235,7 @@ def package_versions() -> dict[str, str | None]:
 
 
 def _write_json(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    atomic_write_json(path, obj, indent=2, sort_keys=True)
 
 
 def _trim_log(path: Path, upto: int) -> None:
@@ -509,7 +421,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
         scheduler.load_state_dict(ckpt["scheduler"])
         if ema is not None and ckpt.get("ema") is not None:
             ema.load_state_dict(ckpt["ema"])
-        _set_rng_state(ckpt["rng"], gen, sampler)
+        set_rng_state(ckpt["rng"], gen, sampler)
         start = int(ckpt["step"])
         _trim_log(out / LOG, start)
     elif (out / LOG).exists():
@@ -553,7 +465,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
 
     def checkpoint(step: int) -> None:
         save_checkpoint(ckpt_path, policy=policy, ema=ema, optimizer=optimizer, scheduler=scheduler, step=step,
-                        rng=_rng_state(gen, sampler), cfg=cfg, extra=extra, inputs=digests)
+                        rng=rng_state(gen, sampler), cfg=cfg, extra=extra, inputs=digests)
 
     end = cfg.steps if max_steps is None else min(cfg.steps, int(max_steps))
     new_log = not (out / LOG).exists()

@@ -90,7 +90,7 @@ def _pairs(pair_index: str | None):
     if not pair_index or not os.path.exists(pair_index):
         return None
     from .samplers import read_pair_index
-    from .train import resolve_pair_path
+    from ..io.paths import resolve_pair_path
     from pathlib import Path
     df = read_pair_index(pair_index)
     base = Path(pair_index).parent

@@ -11,6 +11,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from ...io.atomic import atomic_path
 from ... import __version__
 from ...io import as_str, episode_names, open_episode_file
 from .episode import Episode
@@ -26,8 +27,7 @@ def save_episodes(path: str | os.PathLike, episodes: list[Episode]) -> Path:
     """Write episodes to an HDF5 file (atomically: a temporary name, then renamed)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    with h5py.File(tmp, "w") as f:
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
         f.attrs.update({"format_version": FORMAT_VERSION, "kind": "ectlab_eval_episodes",
                         "ectlab_version": __version__, "n_episodes": len(episodes),
                         "suites": json.dumps(sorted({e.suite for e in episodes})),
@@ -42,7 +42,6 @@ def save_episodes(path: str | os.PathLike, episodes: list[Episode]) -> Path:
                 g.attrs[a] = json.dumps(getattr(e, a), sort_keys=True)
             g.attrs["scene"] = e.scene_json
             g.create_dataset("init_state", data=np.asarray(e.init_state, dtype=np.float64))
-    os.replace(tmp, path)
     return path
 
 

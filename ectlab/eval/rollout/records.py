@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from ...io.atomic import atomic_path
+
 MODEL_FIELDS = ("arch", "method", "scale", "seed")
 RECORD_FIELDS = MODEL_FIELDS + (
     "suite", "task", "cell", "counterfactual", "episode", "episode_seed", "instruction", "cell_instruction",
@@ -31,9 +33,8 @@ def write_records(records: list[dict], path: str | os.PathLike) -> Path:
     """Write records to a parquet file (atomically)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    records_frame(records).to_parquet(tmp, engine="pyarrow", index=False)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        records_frame(records).to_parquet(tmp, engine="pyarrow", index=False)
     return path
 
 
