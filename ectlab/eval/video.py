@@ -2,25 +2,25 @@
 
 The frames are upscaled with nearest neighbour by the smallest integer factor that makes
 the shorter side at least ``min_size`` pixels (64 px renders -> 256 px), padded with black
-to even sides (yuv420p needs them), and encoded by the ffmpeg binary that imageio-ffmpeg
-ships (:func:`imageio_ffmpeg.get_ffmpeg_exe`): libx264, yuv420p, BT.709 colour tags,
-``+faststart``. The encoder runs single-threaded with ffmpeg's bit-exact flags and no
-metadata, so the same frames give a byte-identical file (same ffmpeg build; tested).
+to even sides (yuv420p needs them), and encoded with the shared codec settings of
+:mod:`ectlab.io.video` (libx264, yuv420p, one thread, bit-exact, no metadata: the same frames
+give a byte-identical file for the same ffmpeg build; tested), plus BT.709 colour tags and
+``+faststart``.
 """
 from __future__ import annotations
 
 import math
 import os
-import subprocess
-import tempfile
 from fractions import Fraction
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
+from ..io.atomic import atomic_path
+from ..io.video import DEFAULT_CRF, decode_rgb, encode_h264
+
 DEFAULT_MIN_SIZE = 256   # px, shorter side of the written video
-DEFAULT_CRF = 18         # x264 constant rate factor (lower: better quality, larger file)
 _COLOUR = "setparams=range=tv:color_primaries=bt709:color_trc=bt709:colorspace=bt709"
 
 
@@ -80,51 +80,33 @@ def write_mp4(path: str | os.PathLike, frames: Sequence[np.ndarray] | np.ndarray
     """Write ``frames`` ((T, H, W, 3) uint8, one per control step) as an mp4 at ``fps`` frames
     per second (the control rate). The folder must exist; the file is written to a
     temporary name beside it and renamed when complete. Returns the path."""
-    import imageio_ffmpeg
     path = Path(path)
     if not (isinstance(fps, (int, float, Fraction)) and math.isfinite(float(fps)) and float(fps) > 0):
         raise ValueError(f"fps must be a positive number, got {fps!r}")
     arr = video_frames(frames, min_size)
     _check_target(path)
-    t, h, w = arr.shape[:3]
     rate = Fraction(fps).limit_denominator(1001)
-    tmp = path.with_name(path.name + ".partial")
-    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", "-loglevel", "error", "-y",
-           "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-r", str(rate), "-i", "-",
-           "-an", "-vf", f"scale=out_color_matrix=bt709:out_range=tv,{_COLOUR}",
-           "-c:v", "libx264", "-preset", "medium", "-crf", str(int(crf)), "-pix_fmt", "yuv420p",
-           "-threads", "1", "-map_metadata", "-1", "-fflags", "+bitexact", "-flags:v", "+bitexact",
-           "-movflags", "+faststart", "-f", "mp4", str(tmp)]
-    with tempfile.TemporaryFile() as err:
+    with atomic_path(path) as tmp:
         try:
-            proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=err)
+            r = encode_h264(arr, tmp, str(rate), crf, video_filter=f"scale=out_color_matrix=bt709:out_range=tv,{_COLOUR}",
+                            muxer_args=("-movflags", "+faststart", "-f", "mp4"))
         except OSError as e:
             raise VideoError(f"cannot write video {path}: ffmpeg did not start ({e})") from e
-        try:
-            for f in arr:
-                proc.stdin.write(f.tobytes())
-            proc.stdin.close()
-        except BrokenPipeError:
-            pass                       # ffmpeg stopped early; its exit status and stderr say why
-        rc = proc.wait()
-        err.seek(0)
-        msg = err.read().decode(errors="replace").strip()
-    if rc != 0 or not tmp.is_file():
-        tmp.unlink(missing_ok=True)
-        raise VideoError(f"cannot write video {path}: ffmpeg exited with status {rc}: {msg[-800:]}")
-    os.replace(tmp, path)
+        if r.returncode != 0 or not tmp.is_file():
+            tmp.unlink(missing_ok=True)
+            msg = r.stderr.decode(errors="replace").strip()
+            raise VideoError(f"cannot write video {path}: ffmpeg exited with status {r.returncode}: {msg[-800:]}")
     return path
 
 
 def read_mp4(path: str | os.PathLike) -> np.ndarray:
     """Decode a video to (T, H, W, 3) uint8 frames; a missing or unreadable file raises
     :class:`VideoError` naming it."""
-    import imageio.v3 as iio
     path = Path(path)
     if not path.is_file():
         raise VideoError(f"video not found: {path}")
     try:
-        arr = iio.imread(path, plugin="FFMPEG")
+        arr = decode_rgb(path)
     except Exception as e:
         raise VideoError(f"cannot read video {path}: {type(e).__name__}: {e}") from e
     arr = np.asarray(arr)

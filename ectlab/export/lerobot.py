@@ -87,6 +87,7 @@ import numpy as np
 from ..demos import IMAGE_KEYS, OBS_KEYS
 from ..io import DemoFileError, demo_names, open_demo_file, resolve_pair_path
 from ..io import as_str as _str
+from ..io.video import BITEXACT, DEFAULT_CRF, PIX_FMT, decode_rgb, encode_h264, run_ffmpeg
 from ..sim.robot import JOINT_NAMES
 
 CODEBASE_VERSION = "v3.0"
@@ -101,9 +102,7 @@ INFO_PATH = "meta/info.json"
 STATS_PATH = "meta/stats.json"
 ROBOT_TYPE = "ectlab_ur5e_like"   # the 6-DoF UR5e-like arm with a parallel-jaw gripper (ectlab.sim.robot)
 DEFAULT_REPO_ID = "ectlab/default"
-DEFAULT_CRF = 18                  # x264's "visually lossless" rate factor
 VIDEO_CODEC = "h264"
-PIX_FMT = "yuv420p"
 
 # LeRobot feature key -> ectlab obs key
 CAMERAS = {"observation.images.agentview": "agentview_rgb", "observation.images.wrist": "eye_in_hand_rgb"}
@@ -186,36 +185,26 @@ def image_stats(hist: np.ndarray, n_frames: int) -> dict[str, np.ndarray]:
 
 
 # ----------------------------------------------------------------------------- video
-def ffmpeg_exe() -> str:
-    """The ffmpeg binary of imageio-ffmpeg."""
-    import imageio_ffmpeg
-    return imageio_ffmpeg.get_ffmpeg_exe()
-
-
 def _run_ffmpeg(args: list[str], what: str, stdin: bytes | None = None) -> subprocess.CompletedProcess:
-    r = subprocess.run([ffmpeg_exe(), "-nostdin", "-hide_banner", "-loglevel", "error", *args],
-                       input=stdin, capture_output=True)
+    r = run_ffmpeg(args, stdin=stdin)
     if r.returncode != 0:
         raise ExportError(f"ffmpeg failed {what}: {r.stderr.decode(errors='replace').strip()}")
     return r
 
 
-_BITEXACT = ["-fflags", "+bitexact", "-flags:v", "+bitexact", "-map_metadata", "-1"]
-
-
 def encode_video(frames: np.ndarray, path: str | os.PathLike, fps: int, crf: int = DEFAULT_CRF) -> None:
     """Encode ``frames`` (T, H, W, 3) uint8 RGB (H, W even) as one H.264 yuv420p mp4 at
-    ``fps`` frames per second (settings: module docstring)."""
+    ``fps`` frames per second (settings: module docstring, :mod:`ectlab.io.video`), every
+    second frame a keyframe, no B-frames."""
     frames = np.ascontiguousarray(frames)
     if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[-1] != 3:
         raise ValueError(f"frames must be (T, H, W, 3) uint8, got {frames.shape} {frames.dtype}")
     T, H, W, _ = frames.shape
     if H % 2 or W % 2:
         raise ExportError(f"yuv420p needs an even image size, got {H}x{W} ({path})")
-    _run_ffmpeg(["-y", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{W}x{H}", "-framerate", str(fps),
-                 "-i", "pipe:0", "-an", "-c:v", "libx264", "-preset", "medium", "-crf", str(int(crf)),
-                 "-g", "2", "-bf", "0", "-threads", "1", "-pix_fmt", PIX_FMT, *_BITEXACT, str(path)],
-                f"encoding {path}", stdin=frames.tobytes())
+    r = encode_h264(frames, path, str(fps), crf, keyframe_args=("-g", "2", "-bf", "0"))
+    if r.returncode != 0:
+        raise ExportError(f"ffmpeg failed encoding {path}: {r.stderr.decode(errors='replace').strip()}")
 
 
 def concat_videos(parts: Sequence[str | os.PathLike], path: str | os.PathLike) -> None:
@@ -228,7 +217,7 @@ def concat_videos(parts: Sequence[str | os.PathLike], path: str | os.PathLike) -
             fh.write(f"file '{quoted}'\n")
     try:
         _run_ffmpeg(["-y", "-f", "concat", "-safe", "0", "-i", str(listing), "-map", "0:v:0", "-c", "copy",
-                     *_BITEXACT, str(path)], f"joining videos into {path}")
+                     *BITEXACT, str(path)], f"joining videos into {path}")
     finally:
         listing.unlink()
 
@@ -252,12 +241,7 @@ def video_frame_timestamps(path: str | os.PathLike) -> np.ndarray:
 
 def read_video_frames(path: str | os.PathLike) -> np.ndarray:
     """Decode every frame of an mp4 to RGB: (T, H, W, 3) uint8 (ffmpeg's yuv -> rgb24)."""
-    import imageio_ffmpeg
-    gen = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24")
-    meta = next(gen)
-    W, H = meta["size"]
-    frames = [np.frombuffer(b, np.uint8).reshape(H, W, 3) for b in gen]
-    return np.stack(frames) if frames else np.zeros((0, H, W, 3), np.uint8)
+    return decode_rgb(path)
 
 
 # ----------------------------------------------------------------------------- inputs

@@ -6,6 +6,7 @@ here, so that the file knowledge lives in one place.
                     opening with named errors, demo names in natural order, scenes and layouts;
 * :mod:`.paths`     pair-index paths (:func:`resolve_pair_path`: as written, else relative to the index);
 * :mod:`.atomic`    atomic writes (a temporary name beside the target, renamed when complete);
+* :mod:`.video`     the ffmpeg H.264 codec of rollout videos and the LeRobot export (imported on use);
 * :mod:`.episodes`  evaluation-episode files (``ectlab.eval.cells.save_episodes``): opening
                     with named errors, episode names, the planar layout of a stored scene,
                     the instruction texts the stored episodes deliver.
