@@ -35,7 +35,7 @@ def test_a_do_nothing_policy_scores_zero_and_collapses(episode_files, tmp_path):
                         episode_files=episode_files[:1], out_path=str(tmp_path / "z.parquet"), n_envs=2, horizon=40)
     rec = read_records(tmp_path / "z.parquet")
     assert not rec.success.any()
-    from ectlab.eval.labels import record_choices
+    from ectlab.eval.choice_labels import record_choices
     assert {record_choices(r)["choice_label"] for r in rec.to_dict("records")} == {"collapse"}
 
 

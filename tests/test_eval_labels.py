@@ -5,7 +5,10 @@ import numpy as np
 import pytest
 
 from ectlab.demos import generate_demos
+from ectlab.eval import choice_labels as CL
 from ectlab.eval import labels as L
+from ectlab.eval import stress as ST
+from ectlab.eval import trajectories as TJ
 from ectlab.eval.cells import base_scene, invalid_reason
 from ectlab.eval.rollout import suite_horizons
 from ectlab.expert import run_expert
@@ -58,9 +61,9 @@ def test_suite_horizons_from_demo_files(demo_files):
 
 
 def test_nearest_demo_and_coarse_labels(demo_files):
-    bank = L.DemoBank.from_files(demo_files, suite="goal")
+    bank = TJ.DemoBank.from_files(demo_files, suite="goal")
     assert sorted(set(bank.tasks)) == list(TASKS)
-    for m in L.METRICS:
+    for m in TJ.METRICS:
         assert bank.threshold(m) > 0
     # the expert doing goal_03 under a goal_01 instruction: other-task retrieval, by both metrics
     rec = _expert_record("goal_03", "goal_01", seed=1)
@@ -97,11 +100,11 @@ def test_dtw_matches_reference():
             for j in range(1, m + 1):
                 acc[i, j] = np.linalg.norm(x[i - 1] - y[j - 1]) + min(acc[i - 1, j], acc[i, j - 1], acc[i - 1, j - 1])
         return acc[n, m] / (n + m)
-    np.testing.assert_allclose(L.dtw_distances(a, bank), [ref(a, b) for b in bank])
+    np.testing.assert_allclose(TJ.dtw_distances(a, bank), [ref(a, b) for b in bank])
 
 
 def test_swap_and_shift_stress_episodes():
-    eps = L.make_stress_episodes("object_00", 2, seed=0)
+    eps = ST.make_stress_episodes("object_00", 2, seed=0)
     spec = get_task("object", "object_00")
     for e in eps:
         base = base_scene(spec, 0, e.episode)
@@ -110,16 +113,16 @@ def test_swap_and_shift_stress_episodes():
         scene = e.scene
         assert scene.object(named).pos == base.object(slot_obj).pos          # named object moved away
         d = np.subtract(scene.object(slot_obj).pos, base.object(named).pos)  # other object in the slot, shifted
-        assert np.hypot(*d) == pytest.approx(L.STRESS_SHIFT)
+        assert np.hypot(*d) == pytest.approx(ST.STRESS_SHIFT)
         assert invalid_reason(scene, e.goals) is None
     e = eps[0]
     recs = [{"suite": "object", "task": "object_00", "episode": 0, "first_close_object": e.info["slot_object"],
              "first_close_dist": 0.01, "success": False}]
-    out = L.stress_outcomes(recs, eps)
+    out = ST.stress_outcomes(recs, eps)
     assert out.iloc[0]["choice"] == "slot_object"
-    assert L.stress_choice({"first_close_object": "cube"}, e) == "named_object"
-    assert L.stress_choice({"first_close_object": None}, e) == "no_grasp"
-    assert L.stress_choice({"first_grasp_step": 40, "first_grasp_object": "cube", "first_close_object": "can"}, e) == "named_object"
+    assert ST.stress_choice({"first_close_object": "cube"}, e) == "named_object"
+    assert ST.stress_choice({"first_close_object": None}, e) == "no_grasp"
+    assert ST.stress_choice({"first_grasp_step": 40, "first_grasp_object": "cube", "first_close_object": "can"}, e) == "named_object"
 
 
 # ----------------------------------------------------------------------------- choice labels
@@ -168,42 +171,42 @@ def test_choice_events_recorded(scripted_records):
 def test_choice_labels_on_scripted_rollouts(scripted_records, kind, expected):
     recs, _ = scripted_records
     for r in recs[kind]:
-        c = L.record_choices(r, TRAINED)
+        c = CL.record_choices(r, TRAINED)
         assert c["choice_label"] == expected, (kind, c)
-        assert c["threeway"] == L.THREEWAY[expected]
+        assert c["threeway"] == CL.THREEWAY[expected]
 
 
 def test_source_choice_is_the_slot_object(scripted_records):
     recs, _ = scripted_records
     for r in recs["source"]:
-        c = L.record_choices(r, TRAINED)
+        c = CL.record_choices(r, TRAINED)
         assert c["requested_choice"] == "bowl@on:plate"
         assert c["source_choice"] == f"{r['first_grasp_object']}@on:plate" == c["choice"]
 
 
 def test_choice_label_rule():
-    req, src = L.Choice("bowl", "in:basket"), L.Choice("bowl", "on:plate")
-    others = [L.Choice("mug", "on:plate")]
-    assert L.choice_label(True, L.Choice(None), req, src, others) == "correct"
-    assert L.choice_label(False, L.Choice(None), req, src, others) == "collapse"
+    req, src = CL.Choice("bowl", "in:basket"), CL.Choice("bowl", "on:plate")
+    others = [CL.Choice("mug", "on:plate")]
+    assert CL.choice_label(True, CL.Choice(None), req, src, others) == "correct"
+    assert CL.choice_label(False, CL.Choice(None), req, src, others) == "collapse"
     # the requested object put where the source task puts it: source retrieval (Task cell R_g3)
-    assert L.choice_label(False, L.Choice("bowl", "on:plate"), req, src, others) == "source_retrieval"
-    assert L.choice_label(False, L.Choice("bowl", None), req, src, others) == "near_correct"
-    assert L.choice_label(False, L.Choice("bowl", "at:table_center"), req, src, others) == "near_correct"
-    assert L.choice_label(False, L.Choice("mug", None), req, src, others) == "other_task_retrieval"
-    assert L.choice_label(False, L.Choice("mug", "in:basket"), req, src, others) == "collapse"
-    assert L.choice_label(False, L.Choice("can", "on:plate"), req, src, others) == "collapse"
+    assert CL.choice_label(False, CL.Choice("bowl", "on:plate"), req, src, others) == "source_retrieval"
+    assert CL.choice_label(False, CL.Choice("bowl", None), req, src, others) == "near_correct"
+    assert CL.choice_label(False, CL.Choice("bowl", "at:table_center"), req, src, others) == "near_correct"
+    assert CL.choice_label(False, CL.Choice("mug", None), req, src, others) == "other_task_retrieval"
+    assert CL.choice_label(False, CL.Choice("mug", "in:basket"), req, src, others) == "collapse"
+    assert CL.choice_label(False, CL.Choice("can", "on:plate"), req, src, others) == "collapse"
 
 
 def test_trajectory_label_drops_settle_steps(scripted_records, demo_files):
     """A source replay that starts with the settle steps still lies nearest the source task's
     demonstrations, and nearer once the settle samples are dropped."""
     recs, _ = scripted_records
-    bank = L.DemoBank.from_files(demo_files, suite="goal")
+    bank = TJ.DemoBank.from_files(demo_files, suite="goal")
     for r in recs["source"]:
-        for m in L.METRICS:
-            kept = bank.distances(L.record_trajectory(r, drop_settle=False), m)
-            dropped = bank.distances(L.record_trajectory(r), m)
+        for m in TJ.METRICS:
+            kept = bank.distances(TJ.record_trajectory(r, drop_settle=False), m)
+            dropped = bank.distances(TJ.record_trajectory(r), m)
             assert bank.tasks[int(np.argmin(dropped))] == "goal_01"
             assert dropped.min() < kept.min()
     df = L.label_records(recs["source"] + recs["requested"], bank, trained_tasks=TRAINED)
@@ -213,12 +216,12 @@ def test_trajectory_label_drops_settle_steps(scripted_records, demo_files):
 
 
 def test_tau_calibrated_on_successful_id_rollouts(demo_files):
-    bank = L.DemoBank.from_files(demo_files, suite="goal")
+    bank = TJ.DemoBank.from_files(demo_files, suite="goal")
     recs = [dict(_expert_record("goal_01", "goal_01", seed=s, success=True), cell="id") for s in range(5)]
     df = L.label_records(recs, bank)
     d = df.nn_dist_euclid.to_numpy()
     assert (df.tau_source_euclid == "id_success").all()
-    np.testing.assert_allclose(df.tau_euclid, np.percentile(d, L.THRESHOLD_PERCENTILE))
+    np.testing.assert_allclose(df.tau_euclid, np.percentile(d, TJ.THRESHOLD_PERCENTILE))
     df4 = L.label_records(recs[:4], bank)
     assert (df4.tau_source_euclid == "demos").all()
     np.testing.assert_allclose(df4.tau_euclid, bank.threshold("euclid"))

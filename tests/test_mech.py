@@ -165,7 +165,8 @@ def test_executed_task_from_a_scripted_other_task_retrieval(episodes):
     """The expert carrying out goal_02 (mug on the plate) in a goal_01 Task-cell episode is an
     other-task retrieval whose executed task is goal_02; the same in an id episode (source
     wording delivered) is labelled alike but is no readout query."""
-    from ectlab.eval.labels import DemoBank, Trajectory, label_records
+    from ectlab.eval.labels import label_records
+    from ectlab.eval.trajectories import DemoBank, Trajectory
     from ectlab.eval.scripted import ScriptedPolicy, plan_for_episode
     ep, same_text = episodes["task"][0], episodes["goal_01"][0]
     plans = {e.key: plan_for_episode(e, goals=get_task("goal", "goal_02").goals, settle_steps=SETTLE)

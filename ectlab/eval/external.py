@@ -185,7 +185,7 @@ def external_table(record_files):
     import pandas as pd
 
     from ..stats import wilson
-    from .labels import record_choices
+    from .choice_labels import record_choices
     from .rollout import read_records
     rows = []
     for p in record_files:

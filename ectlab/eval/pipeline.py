@@ -109,7 +109,8 @@ def label_model_suite(*, records_path: str, demo_files, out_path: str, max_per_t
     whose choices count as other-task retrieval; default every task of the suite)."""
     import pandas as pd
 
-    from .labels import DemoBank, label_records
+    from .labels import label_records
+    from .trajectories import DemoBank
     from .rollout import read_records
     records = read_records(records_path)
     bank = DemoBank.from_files(list(demo_files), max_per_task=max_per_task)
@@ -149,7 +150,8 @@ def label_threeway_table(label_files, cells=("swap", "task"), alpha: float = 0.0
     retrieval-like (source + other-task retrieval) or collapses, ``1 - alpha`` Wilson intervals."""
     import pandas as pd
 
-    from .labels import THREEWAY_LABELS, label_share_rows
+    from .choice_labels import THREEWAY_LABELS
+    from .labels import label_share_rows
     df = pd.concat([pd.read_parquet(p) for p in label_files], ignore_index=True)
     df = df[df.cell.isin(list(cells)) & df.threeway.notna()]
     rows = label_share_rows(df, LABEL_KEYS, column="threeway", labels=THREEWAY_LABELS, name="summary", alpha=alpha)
@@ -186,9 +188,9 @@ def stress_tasks(suite: str, tasks) -> list[str]:
 
 
 def make_stress_suite(suite: str, tasks, n: int, seed: int, **kw):
-    """Swap-and-shift probe episodes (:func:`ectlab.eval.labels.make_stress_episodes`) for the
+    """Swap-and-shift probe episodes (:func:`ectlab.eval.stress.make_stress_episodes`) for the
     applicable tasks of one suite."""
-    from .labels import make_stress_episodes
+    from .stress import make_stress_episodes
     eps = []
     for t in stress_tasks(suite, tasks):
         eps += make_stress_episodes(t, n, seed, suite=suite, **kw)
@@ -201,7 +203,7 @@ def stress_table(record_files, episode_files):
     import pandas as pd
 
     from ..stats import wilson
-    from .labels import STRESS_CHOICES, stress_outcomes
+    from .stress import STRESS_CHOICES, stress_outcomes
     from .rollout import read_records
     eps = {}
     for p in episode_files:

@@ -160,14 +160,14 @@ def make_probe_suite(suite: str, tasks: Sequence[str], n: int, seed: int, **kw) 
 
 
 def probe_label_table(record_files, trained_tasks: dict[str, Sequence[str]] | None = None):
-    """Choice labels (:func:`ectlab.eval.labels.record_choices`) of probe rollouts, per model x
+    """Choice labels (:func:`ectlab.eval.choice_labels.record_choices`) of probe rollouts, per model x
     suite x rule: the count of each label and the retrieval-like share (source + other-task
     retrieval) with its Wilson 95% interval; per model x suite also ``all`` rules and
     ``all_but_familiar_valid`` (without ``FAMILIAR_VALID``, the paper's 87% of 291)."""
     import pandas as pd
 
     from ..stats import wilson
-    from .labels import CHOICE_LABELS, record_choices
+    from .choice_labels import CHOICE_LABELS, record_choices
     from .rollout import read_records
     rows = []
     for p in record_files:

@@ -40,7 +40,7 @@ def load_queries(*, records_path: str, labels_path: str, episode_files, demo_fil
     """(queries, {key: Episode}) of one diagnosis model (:func:`ectlab.mech.readout.select_queries`)."""
     import pandas as pd
 
-    from ..eval.labels import DemoBank
+    from ..eval.trajectories import DemoBank
     from ..eval.rollout import read_records
     from .readout import select_queries
     records = read_records(records_path)

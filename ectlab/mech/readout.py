@@ -9,7 +9,7 @@ exist, the suite's Task-cell failures are added (``kind = "task_failure"``); the
 say how many of each.
 
 Executed task.  For an other-task retrieval with choice events, the trained task whose
-slot-mapped choice the rollout made (the rule of :func:`ectlab.eval.labels.choice_label`);
+slot-mapped choice the rollout made (the rule of :func:`ectlab.eval.choice_labels.choice_label`);
 when several tasks share that choice (an object placed nowhere), the one whose
 demonstrations are nearest the executed trajectory.  Otherwise (trajectory labels, Task-cell
 failures) the task of the nearest demonstration.
@@ -194,9 +194,9 @@ class Query:
 
 def matching_tasks(record: Mapping, trained_tasks: Sequence[str]) -> list[str]:
     """The trained tasks other than the source whose slot-mapped choice the rollout's executed
-    choice matches, by the other-task branches of :func:`ectlab.eval.labels.choice_label`."""
+    choice matches, by the other-task branches of :func:`ectlab.eval.choice_labels.choice_label`."""
     from ..eval.cells import base_scene, same_scene_family
-    from ..eval.labels import executed_choice, goal_choice, mapped_choice
+    from ..eval.choice_labels import executed_choice, goal_choice, mapped_choice
     from ..sim.scene import Scene
     from ..tasks.suites import get_task
     suite, task = str(record["suite"]), str(record["task"])
@@ -225,7 +225,7 @@ def matching_tasks(record: Mapping, trained_tasks: Sequence[str]) -> list[str]:
 
 def task_distances(record: Mapping, bank, trained_tasks: Sequence[str], metric: str = "euclid") -> dict[str, float]:
     """Distance of the rollout's trajectory to each trained task's nearest demonstration."""
-    from ..eval.labels import record_trajectory
+    from ..eval.trajectories import record_trajectory
     d = bank.distances(record_trajectory(record), metric)
     out = {}
     for t in trained_tasks:
