@@ -32,6 +32,7 @@ import numpy as np
 from . import __version__
 from .expert import WAYPOINT_FIELDS, run_expert
 from .io import DemoFileError, as_str, demo_names, load_scene, open_demo_file  # noqa: F401 (re-exported)
+from .io.atomic import partial_path
 from .progress import Progress
 from .sim import env as env_mod
 from .sim.env import ManipulationEnv
@@ -107,27 +108,32 @@ def write_demo(grp: h5py.Group, rec: EpisodeRecorder, waypoints: np.ndarray, att
         grp.attrs[k] = v
 
 
-def generate_demos(out_path: str, suite: str, task: str, n_demos: int, max_attempts: int,
-                   seed: int, layout_noise: float, waypoint_noise: float, image_size: int,
-                   control_hz: float, physics_dt: float, action_noise: float = 0.0) -> dict:
-    """Run the expert until ``n_demos`` successes (or ``max_attempts``) and write the file.
+def collect_demos(out_path: str | os.PathLike, spec, label: str, *, n_demos: int, max_attempts: int, seed: int,
+                  waypoint_noise: float, image_size: int, control_hz: float, physics_dt: float,
+                  action_noise: float = 0.0, demo_attrs: dict, file_attrs: dict) -> dict:
+    """The demo-collection loop of :func:`generate_demos` and
+    :func:`ectlab.layout_study.demos.generate_layout_demos`: run the expert on scenes drawn
+    from ``spec`` until ``n_demos`` successes (or ``max_attempts``) and write the file.
 
     Attempt ``a`` draws everything (layout, waypoint noise) from
-    ``np.random.default_rng([seed, a])``, so the same arguments give identical files.
-    The file is written to a temporary name and renamed when complete.
-    ``action_noise > 0`` collects DART demos (:func:`ectlab.expert.dart_perturb`): the
-    executed action is perturbed, the stored action is the expert's correction.
-    """
-    spec = get_task(suite, task).with_noise(layout_noise)
+    ``np.random.default_rng([seed, a])``.  Every demo's attrs are ``demo_attrs`` then
+    seed, attempt, action_noise, scene, layout and goals; the file's attrs are
+    ``file_attrs`` then env_args, total, n_demos, attempts, successes, seed,
+    format_version, ectlab_version, failures and goals.  The file is written to
+    ``<out>.partial`` and renamed when complete; too few successes rename it to
+    ``<out>.failed`` and raise RuntimeError (``label`` names the file in messages and the
+    progress bar).  Returns attempts, successes, lengths (of the kept demos) and seconds."""
     t0 = time.time()
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".partial")
+    tmp = partial_path(out)
     env = None
     attempts = successes = 0
-    failures = []
-    lengths = []
-    with h5py.File(tmp, "w") as f, Progress(f"demos {suite}/{task}", total=n_demos, unit="demo") as bar:
+    failures: list[dict] = []
+    lengths: list[int] = []
+    goals_json = json.dumps([list(g) for g in spec.goals])
+    suite, task = file_attrs["suite"], file_attrs["task"]
+    with h5py.File(tmp, "w") as f, Progress(f"demos {label}", total=n_demos, unit="demo") as bar:
         data = f.create_group("data")
         while successes < n_demos and attempts < max_attempts:
             rng = np.random.default_rng([int(seed), attempts])
@@ -147,32 +153,51 @@ def generate_demos(out_path: str, suite: str, task: str, n_demos: int, max_attem
                                  "steps": result["steps"]})
                 continue
             write_demo(data.create_group(f"demo_{successes}"), rec, result["waypoints"], {
-                "instruction": spec.instruction, "suite": suite, "task": task,
-                "seed": int(seed), "attempt": attempts - 1, "action_noise": float(action_noise),
+                **demo_attrs, "seed": int(seed), "attempt": attempts - 1, "action_noise": float(action_noise),
                 "scene": scene.to_json(), "layout": json.dumps(scene_to_dict(scene), sort_keys=True),
-                "goals": json.dumps([list(g) for g in spec.goals]),
+                "goals": goals_json,
             })
             lengths.append(len(rec))
             successes += 1
             bar.update()
         f.attrs.update({
-            "suite": suite, "task": task, "instruction": spec.instruction,
+            **file_attrs,
             "env_args": json.dumps(env_args(suite, task, image_size, control_hz, physics_dt), sort_keys=True),
             "total": int(sum(lengths)), "n_demos": successes, "attempts": attempts,
             "successes": successes, "seed": int(seed), "format_version": FORMAT_VERSION,
-            "ectlab_version": __version__, "failures": json.dumps(failures),
-            "goals": json.dumps([list(g) for g in spec.goals]),
+            "ectlab_version": __version__, "failures": json.dumps(failures), "goals": goals_json,
         })
     if env is not None:
         env.close()
     if successes < n_demos:
         os.replace(tmp, out.with_name(out.name + ".failed"))
-        raise RuntimeError(f"{suite}/{task}: the expert succeeded in only {successes} of {attempts} "
+        raise RuntimeError(f"{label}: the expert succeeded in only {successes} of {attempts} "
                            f"attempts (needed {n_demos}); see {out.name}.failed")
     os.replace(tmp, out)
-    return {"suite": suite, "task": task, "attempts": attempts, "successes": successes,
-            "success_rate": successes / max(attempts, 1), "mean_length": float(np.mean(lengths)),
-            "seconds": round(time.time() - t0, 1)}
+    return {"attempts": attempts, "successes": successes, "lengths": lengths, "seconds": round(time.time() - t0, 1)}
+
+
+def generate_demos(out_path: str, suite: str, task: str, n_demos: int, max_attempts: int,
+                   seed: int, layout_noise: float, waypoint_noise: float, image_size: int,
+                   control_hz: float, physics_dt: float, action_noise: float = 0.0) -> dict:
+    """Run the expert until ``n_demos`` successes (or ``max_attempts``) and write the file
+    (:func:`collect_demos`).
+
+    Attempt ``a`` draws everything (layout, waypoint noise) from
+    ``np.random.default_rng([seed, a])``, so the same arguments give identical files.
+    The file is written to a temporary name and renamed when complete.
+    ``action_noise > 0`` collects DART demos (:func:`ectlab.expert.dart_perturb`): the
+    executed action is perturbed, the stored action is the expert's correction.
+    """
+    spec = get_task(suite, task).with_noise(layout_noise)
+    r = collect_demos(out_path, spec, f"{suite}/{task}", n_demos=n_demos, max_attempts=max_attempts, seed=seed,
+                      waypoint_noise=waypoint_noise, image_size=image_size, control_hz=control_hz,
+                      physics_dt=physics_dt, action_noise=action_noise,
+                      demo_attrs={"instruction": spec.instruction, "suite": suite, "task": task},
+                      file_attrs={"suite": suite, "task": task, "instruction": spec.instruction})
+    return {"suite": suite, "task": task, "attempts": r["attempts"], "successes": r["successes"],
+            "success_rate": r["successes"] / max(r["attempts"], 1), "mean_length": float(np.mean(r["lengths"])),
+            "seconds": r["seconds"]}
 
 
 # ----------------------------------------------------------------------------- reading
