@@ -3,6 +3,7 @@
 
 from ectlab.code_digest import script_digest as _script_digest
 from ectlab.config import n_tasks
+from ectlab.eval.cells.registry import CELLS
 from ectlab.provenance import environment_sha256 as _environment_sha256
 from ectlab.seeding import derive_seed
 from ectlab.tasks.suites import task_names
@@ -16,9 +17,55 @@ def code(script):
 SUITES = list(config["suites"])
 
 
+# Every rule's wildcards (no rule repeats them): a model is (arch, method, scale, seed); a
+# stored-episode cell is one of ectlab's CELLS.
 wildcard_constraints:
     suite="|".join(SUITES),
     task=r"[A-Za-z0-9_]+",
+    cell="|".join(CELLS),
+    arch="prefix|cross",
+    method="standard|ect_data|ect_loss|original_ect_loss",
+    scale=r"\d+",
+    seed=r"\d+",
+
+
+def model_dir(arch, method, scale, seed):
+    """The folder of one imitation model (``model_dir("{arch}", "{method}", "{scale}", "{seed}")``:
+    the wildcard pattern the rules use)."""
+    return f"results/models/{arch}/{method}/s{scale}/seed{seed}"
+
+
+#: The wildcard pattern of a model folder, for rule inputs and outputs.
+MODEL_DIR = model_dir("{arch}", "{method}", "{scale}", "{seed}")
+
+
+def sim_params():
+    """The simulator settings a job passes on (tracked as params): image size, control rate, physics step."""
+    return {k: config["sim"][k] for k in ("image_size", "control_hz", "physics_dt")}
+
+
+ROLLOUT_KEYS = ("n_envs", "n_exec", "settle_steps", "terminate_on_success", "horizon", "torch_threads")
+
+
+def rollout_params(only=ROLLOUT_KEYS, without=(), **override):
+    """The rollout settings of config `eval` a job passes on (tracked as params): the keys
+    `only` of ROLLOUT_KEYS less `without`, then `override` (e.g. another horizon)."""
+    out = {k: config["eval"][k] for k in only if k not in without}
+    out.update(override)
+    return out
+
+
+TRAIN_KEYS = ("steps", "batch_size", "lr", "warmup_steps", "ema_decay", "horizon", "checkpoint_every", "device",
+              "validate_every", "recipe")
+
+
+def train_params(without=(), **override):
+    """The training recipe a training job passes on (tracked as params): the image size and
+    TRAIN_KEYS of config `training` less `without`, then `override` (e.g. other steps)."""
+    out = {"image_size": config["sim"]["image_size"]}
+    out.update({k: config["training"][k] for k in TRAIN_KEYS if k not in without})
+    out.update(override)
+    return out
 
 
 def task_ids(suite):

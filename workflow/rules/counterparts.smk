@@ -41,9 +41,7 @@ rule counterparts:
         max_sources=config["counterparts"]["max_sources_per_task"],
         replay_step_factor=config["counterparts"]["replay_step_factor"],
         replay_step_margin=config["counterparts"]["replay_step_margin"],
-        image_size=config["sim"]["image_size"],
-        control_hz=config["sim"]["control_hz"],
-        physics_dt=config["sim"]["physics_dt"],
+        **sim_params(),
     script:
         "../scripts/counterparts.py"
 

@@ -23,9 +23,7 @@ rule demos:
         layout_noise=config["demos"]["layout_noise"],
         waypoint_noise=config["demos"]["waypoint_noise"],
         action_noise=config["demos"]["action_noise"],
-        image_size=config["sim"]["image_size"],
-        control_hz=config["sim"]["control_hz"],
-        physics_dt=config["sim"]["physics_dt"],
+        **sim_params(),
         seed=lambda wc: task_seed(wc.suite, wc.task),
     script:
         "../scripts/demos.py"

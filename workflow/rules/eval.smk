@@ -33,8 +33,6 @@ rule eval_episodes:
         "results/logs/eval_episodes/{suite}_{cell}.log",
     benchmark:
         "results/benchmarks/eval_episodes/{suite}_{cell}.tsv"
-    wildcard_constraints:
-        cell="id|sem|obj|swap|task|env",
     threads: 1
     resources:
         mem_mb=1500,
@@ -46,9 +44,7 @@ rule eval_episodes:
         tasks=lambda wc: task_ids(wc.suite),
         n=EVAL["episodes_per_task"],
         seed=config["seed"],
-        image_size=config["sim"]["image_size"],
-        control_hz=config["sim"]["control_hz"],
-        physics_dt=config["sim"]["physics_dt"],
+        **sim_params(),
     script:
         "../scripts/eval_episodes.py"
 
@@ -91,7 +87,7 @@ rule oracle_check:
 rule evaluate:
     """Roll out one trained model on the stored episodes of one suite."""
     input:
-        policy="results/models/{arch}/{method}/s{scale}/seed{seed}/policy.pt",
+        policy=f"{MODEL_DIR}/policy.pt",
         episodes=lambda wc: [episode_path(wc.suite, c) for c in EVAL["cells"]],
         embeddings="results/language/embeddings.npz",
     output:
@@ -100,11 +96,6 @@ rule evaluate:
         "results/logs/eval/{arch}_{method}_s{scale}_seed{seed}_{suite}.log",
     benchmark:
         "results/benchmarks/eval/{arch}_{method}_s{scale}_seed{seed}_{suite}.tsv"
-    wildcard_constraints:
-        arch="prefix|cross",
-        method="standard|ect_data|ect_loss|original_ect_loss",
-        scale=r"\d+",
-        seed=r"\d+",
     threads: EVAL["threads"]
     resources:
         mem_mb=EVAL["mem_mb"],
@@ -112,12 +103,7 @@ rule evaluate:
     params:
         code=code("evaluate.py"),
         model_info=lambda wc: {"arch": wc.arch, "method": wc.method, "scale": int(wc.scale), "seed": int(wc.seed)},
-        n_envs=EVAL["n_envs"],
-        n_exec=EVAL["n_exec"],
-        settle_steps=EVAL["settle_steps"],
-        terminate_on_success=EVAL["terminate_on_success"],
-        horizon=EVAL["horizon"],
-        torch_threads=EVAL["torch_threads"],
+        **rollout_params(),
         seed=config["seed"],
     script:
         "../scripts/evaluate.py"
@@ -143,11 +129,7 @@ rule evaluate_replay:
         runtime=60,
     params:
         code=code("evaluate_replay.py"),
-        n_envs=EVAL["n_envs"],
-        n_exec=EVAL["n_exec"],
-        settle_steps=EVAL["settle_steps"],
-        terminate_on_success=EVAL["terminate_on_success"],
-        horizon=EVAL["horizon"],
+        **rollout_params(without=("torch_threads",)),
         scale=config["stats"]["main_scale"],
     script:
         "../scripts/evaluate_replay.py"
@@ -182,11 +164,6 @@ rule labels:
         "results/logs/labels/{arch}_{method}_s{scale}_seed{seed}_{suite}.log",
     benchmark:
         "results/benchmarks/labels/{arch}_{method}_s{scale}_seed{seed}_{suite}.tsv"
-    wildcard_constraints:
-        arch="prefix|cross",
-        method="standard|ect_data|ect_loss|original_ect_loss",
-        scale=r"\d+",
-        seed=r"\d+",
     threads: 1
     resources:
         mem_mb=2000,
@@ -247,9 +224,7 @@ rule stress_episodes:
         tasks=lambda wc: task_ids(wc.suite),
         n=EVAL["episodes_per_task"],
         seed=config["seed"],
-        image_size=config["sim"]["image_size"],
-        control_hz=config["sim"]["control_hz"],
-        physics_dt=config["sim"]["physics_dt"],
+        **sim_params(),
     script:
         "../scripts/stress_episodes.py"
 
@@ -257,7 +232,7 @@ rule stress_episodes:
 rule stress_eval:
     """Roll out one trained model on one suite's stress-probe episodes."""
     input:
-        policy="results/models/{arch}/{method}/s{scale}/seed{seed}/policy.pt",
+        policy=f"{MODEL_DIR}/policy.pt",
         episodes=lambda wc: [f"results/episodes/{wc.suite}/stress.hdf5"],
         embeddings="results/language/embeddings.npz",
     output:
@@ -266,11 +241,6 @@ rule stress_eval:
         "results/logs/stress/{arch}_{method}_s{scale}_seed{seed}_{suite}.log",
     benchmark:
         "results/benchmarks/stress/{arch}_{method}_s{scale}_seed{seed}_{suite}.tsv"
-    wildcard_constraints:
-        arch="prefix|cross",
-        method="standard|ect_data|ect_loss|original_ect_loss",
-        scale=r"\d+",
-        seed=r"\d+",
     threads: EVAL["threads"]
     resources:
         mem_mb=EVAL["mem_mb"],
@@ -278,12 +248,7 @@ rule stress_eval:
     params:
         code=code("evaluate.py"),
         model_info=lambda wc: {"arch": wc.arch, "method": wc.method, "scale": int(wc.scale), "seed": int(wc.seed)},
-        n_envs=EVAL["n_envs"],
-        n_exec=EVAL["n_exec"],
-        settle_steps=EVAL["settle_steps"],
-        terminate_on_success=EVAL["terminate_on_success"],
-        horizon=EVAL["horizon"],
-        torch_threads=EVAL["torch_threads"],
+        **rollout_params(),
         seed=config["seed"],
     script:
         "../scripts/evaluate.py"
@@ -337,9 +302,7 @@ rule probe_episodes:
         tasks=lambda wc: task_ids(wc.suite),
         n=EVAL["probe_episodes_per_rule"],
         seed=config["seed"],
-        image_size=config["sim"]["image_size"],
-        control_hz=config["sim"]["control_hz"],
-        physics_dt=config["sim"]["physics_dt"],
+        **sim_params(),
     script:
         "../scripts/probe_episodes.py"
 
@@ -347,7 +310,7 @@ rule probe_episodes:
 rule probe_eval:
     """Roll out one model on one suite's targeted probes."""
     input:
-        policy="results/models/{arch}/{method}/s{scale}/seed{seed}/policy.pt",
+        policy=f"{MODEL_DIR}/policy.pt",
         episodes=lambda wc: [f"results/episodes/{wc.suite}/probe.hdf5"],
         embeddings=["results/language/embeddings.npz", "results/language/probe_embeddings.npz"],
     output:
@@ -356,11 +319,6 @@ rule probe_eval:
         "results/logs/probes/{arch}_{method}_s{scale}_seed{seed}_{suite}.log",
     benchmark:
         "results/benchmarks/probes/{arch}_{method}_s{scale}_seed{seed}_{suite}.tsv"
-    wildcard_constraints:
-        arch="prefix|cross",
-        method="standard|ect_data|ect_loss|original_ect_loss",
-        scale=r"\d+",
-        seed=r"\d+",
     threads: EVAL["threads"]
     resources:
         mem_mb=EVAL["mem_mb"],
@@ -368,12 +326,7 @@ rule probe_eval:
     params:
         code=code("evaluate.py"),
         model_info=lambda wc: {"arch": wc.arch, "method": wc.method, "scale": int(wc.scale), "seed": int(wc.seed)},
-        n_envs=EVAL["n_envs"],
-        n_exec=EVAL["n_exec"],
-        settle_steps=EVAL["settle_steps"],
-        terminate_on_success=EVAL["terminate_on_success"],
-        horizon=EVAL["horizon"],
-        torch_threads=EVAL["torch_threads"],
+        **rollout_params(),
         seed=config["seed"],
     script:
         "../scripts/evaluate.py"
@@ -424,11 +377,7 @@ rule evaluate_external:
         code=code("evaluate_external.py"),
         policy=lambda wc: EXTERNAL[wc.name][0],
         kwargs=lambda wc: EXTERNAL[wc.name][1],
-        n_envs=EVAL["n_envs"],
-        n_exec=EVAL["n_exec"],
-        settle_steps=EVAL["settle_steps"],
-        terminate_on_success=EVAL["terminate_on_success"],
-        horizon=EVAL["horizon"],
+        **rollout_params(without=("torch_threads",)),
     script:
         "../scripts/evaluate_external.py"
 
@@ -461,7 +410,7 @@ rule filmstrips:
     """Rollout filmstrips (PNG) and videos (mp4) of one model: fixed episode ids, every task and
     cell of one suite; both in the report."""
     input:
-        policy="results/models/{arch}/{method}/s{scale}/seed{seed}/policy.pt",
+        policy=f"{MODEL_DIR}/policy.pt",
         episodes=lambda wc: [episode_path(wc.suite, c) for c in EVAL["cells"]],
         embeddings="results/language/embeddings.npz",
     output:
@@ -475,11 +424,6 @@ rule filmstrips:
         ),
     log:
         "results/logs/filmstrips/{arch}_{method}_s{scale}_seed{seed}_{suite}.log",
-    wildcard_constraints:
-        arch="prefix|cross",
-        method="standard|ect_data|ect_loss|original_ect_loss",
-        scale=r"\d+",
-        seed=r"\d+",
     threads: 1
     resources:
         mem_mb=EVAL["mem_mb"],
@@ -490,11 +434,7 @@ rule filmstrips:
         n_frames=8,
         video=True,
         video_size=256,
-        n_exec=EVAL["n_exec"],
-        settle_steps=EVAL["settle_steps"],
-        horizon=EVAL["horizon"],
-        terminate_on_success=EVAL["terminate_on_success"],
-        torch_threads=EVAL["torch_threads"],
+        **rollout_params(without=("n_envs",)),
         seed=config["seed"],
     script:
         "../scripts/filmstrips.py"

@@ -48,6 +48,7 @@ wildcard_constraints:
     ltask="|".join(LAYOUT_TASKS),
     layout="|".join(LAYOUT_NAMES),
     lcell="|".join(LAYOUT_CELLS),
+    model="|".join(LAYOUT_MODELS),
 
 
 rule layout_demos:
@@ -70,9 +71,7 @@ rule layout_demos:
         max_attempts=lambda wc: LS["max_attempts_factor"] * _layout_demos_needed(LS["budget"])[wc.layout],
         seed=lambda wc: derive_seed(config["seed"], "layout-demos", wc.ltask, wc.layout),
         waypoint_noise=LS["waypoint_noise"],
-        image_size=config["sim"]["image_size"],
-        control_hz=config["sim"]["control_hz"],
-        physics_dt=config["sim"]["physics_dt"],
+        **sim_params(),
     script:
         "../scripts/layout_demos.py"
 
@@ -140,9 +139,7 @@ rule layout_counterparts:
         max_sources=None,
         replay_step_factor=config["counterparts"]["replay_step_factor"],
         replay_step_margin=config["counterparts"]["replay_step_margin"],
-        image_size=config["sim"]["image_size"],
-        control_hz=config["sim"]["control_hz"],
-        physics_dt=config["sim"]["physics_dt"],
+        **sim_params(),
     script:
         "../scripts/counterparts.py"
 
@@ -177,9 +174,7 @@ rule layout_episodes:
         counts=dict(LS["episodes"]),
         seed=config["seed"],
         min_distance=LS["unseen_min_distance"],
-        image_size=config["sim"]["image_size"],
-        control_hz=config["sim"]["control_hz"],
-        physics_dt=config["sim"]["physics_dt"],
+        **sim_params(),
     script:
         "../scripts/layout_episodes.py"
 
@@ -227,16 +222,13 @@ rule layout_train:
         counterparts=lambda wc: ([f"{LS_ROOT}/counterparts/{t}/{l}.hdf5" for t in LAYOUT_TASKS for l in LAYOUT_NAMES]
                                  if LAYOUT_MODELS[wc.model].pairs == "constructed" else []),
     output:
-        policy=f"{LS_ROOT}/models/{{model}}/seed{{seed}}/policy.pt",
-        log_csv=f"{LS_ROOT}/models/{{model}}/seed{{seed}}/log.csv",
-        config=f"{LS_ROOT}/models/{{model}}/seed{{seed}}/config.json",
+        policy=f"{layout_model_dir('{model}', '{seed}')}/policy.pt",
+        log_csv=f"{layout_model_dir('{model}', '{seed}')}/log.csv",
+        config=f"{layout_model_dir('{model}', '{seed}')}/config.json",
     log:
         "results/logs/layout_study/train/{model}_seed{seed}.log",
     benchmark:
         "results/benchmarks/layout_study/train/{model}_seed{seed}.tsv"
-    wildcard_constraints:
-        model="|".join(LAYOUT_MODELS),
-        seed=r"\d+",
     threads: config["training"]["threads"]
     priority: 10  # after the main grid's training, before any short job (README: Scheduling)
     resources:
@@ -247,16 +239,7 @@ rule layout_train:
         code=code("layout_train.py"),
         model=lambda wc: wc.model,
         seed=lambda wc: int(wc.seed),
-        image_size=config["sim"]["image_size"],
-        steps=LS["steps"],
-        batch_size=LS["batch_size"],
-        lr=config["training"]["lr"],
-        warmup_steps=config["training"]["warmup_steps"],
-        ema_decay=config["training"]["ema_decay"],
-        horizon=config["training"]["horizon"],
-        checkpoint_every=config["training"]["checkpoint_every"],
-        device=config["training"]["device"],
-        recipe=config["training"]["recipe"],
+        **train_params(without=("validate_every",), steps=LS["steps"], batch_size=LS["batch_size"]),
         work_dir=lambda wc: f"results/work/layout_study/{wc.model}_seed{wc.seed}",
     script:
         "../scripts/layout_train.py"
@@ -265,7 +248,7 @@ rule layout_train:
 rule layout_evaluate:
     """Roll out one layout-study model on its cells' stored episodes."""
     input:
-        policy=f"{LS_ROOT}/models/{{model}}/seed{{seed}}/policy.pt",
+        policy=f"{layout_model_dir('{model}', '{seed}')}/policy.pt",
         episodes=lambda wc: [layout_episode_path(c) for c in LAYOUT_MODELS[wc.model].cells],
         embeddings=f"{LS_ROOT}/embeddings.npz",
     output:
@@ -274,9 +257,6 @@ rule layout_evaluate:
         "results/logs/layout_study/eval/{model}_seed{seed}.log",
     benchmark:
         "results/benchmarks/layout_study/eval/{model}_seed{seed}.tsv"
-    wildcard_constraints:
-        model="|".join(LAYOUT_MODELS),
-        seed=r"\d+",
     threads: EVAL["threads"]
     resources:
         mem_mb=EVAL["mem_mb"],
@@ -285,12 +265,7 @@ rule layout_evaluate:
         code=code("layout_evaluate.py"),
         model=lambda wc: wc.model,
         seed=lambda wc: int(wc.seed),
-        n_envs=EVAL["n_envs"],
-        n_exec=EVAL["n_exec"],
-        settle_steps=EVAL["settle_steps"],
-        terminate_on_success=EVAL["terminate_on_success"],
-        horizon=LS["horizon"],
-        torch_threads=EVAL["torch_threads"],
+        **rollout_params(horizon=LS["horizon"]),
         eval_seed=config["seed"],
     script:
         "../scripts/layout_evaluate.py"

@@ -10,8 +10,8 @@
 MECH = config["mech"]
 MECH_SUITE = MECH["suite"]
 MECH_TASKS = list(task_names(MECH_SUITE)[: MECH["tasks"]])
-MECH_CELLS = [c for c in ("id", "sem", "obj", "swap", "task", "env") if c in MECH["cells"]]
-MECH_EPISODE_CELLS = [c for c in ("id", "sem", "obj", "swap", "task", "env") if c in set(MECH_CELLS) | {"id"}]
+MECH_CELLS = [c for c in CELLS if c in MECH["cells"]]
+MECH_EPISODE_CELLS = [c for c in CELLS if c in set(MECH_CELLS) | {"id"}]
 MECH_ARCHS = list(MECH["archs"])
 MECH_SEED = MECH["train_seed"]
 MECH_TABLES = ("mech_readout", "mech_patching", "mech_specificity", "mech_injection")
@@ -43,8 +43,6 @@ rule mech_episodes:
         f"results/mech/episodes/{MECH_SUITE}/{{cell}}.hdf5",
     log:
         f"results/logs/mech/episodes_{MECH_SUITE}_{{cell}}.log",
-    wildcard_constraints:
-        cell="id|sem|obj|swap|task|env",
     threads: 1
     resources:
         mem_mb=1500,
@@ -56,9 +54,7 @@ rule mech_episodes:
         tasks=MECH_TASKS,
         n=MECH["episodes_per_task"],
         seed=config["seed"],
-        image_size=config["sim"]["image_size"],
-        control_hz=config["sim"]["control_hz"],
-        physics_dt=config["sim"]["physics_dt"],
+        **sim_params(),
     script:
         "../scripts/eval_episodes.py"
 
@@ -108,17 +104,15 @@ rule mech_train:
         subsets="results/mech/subsets/subsets.json",
         embeddings="results/mech/language/embeddings.npz",
     output:
-        policy=f"results/mech/models/{{arch}}/standard/s100/seed{MECH_SEED}/policy.pt",
-        log_csv=f"results/mech/models/{{arch}}/standard/s100/seed{MECH_SEED}/log.csv",
-        config=f"results/mech/models/{{arch}}/standard/s100/seed{MECH_SEED}/config.json",
-        versions=f"results/mech/models/{{arch}}/standard/s100/seed{MECH_SEED}/versions.json",
-        validation=f"results/mech/models/{{arch}}/standard/s100/seed{MECH_SEED}/validation.json",
+        policy=f"{mech_model_dir('{arch}')}/policy.pt",
+        log_csv=f"{mech_model_dir('{arch}')}/log.csv",
+        config=f"{mech_model_dir('{arch}')}/config.json",
+        versions=f"{mech_model_dir('{arch}')}/versions.json",
+        validation=f"{mech_model_dir('{arch}')}/validation.json",
     log:
         "results/logs/mech/train_{arch}.log",
     benchmark:
         "results/benchmarks/mech/train_{arch}.tsv"
-    wildcard_constraints:
-        arch="prefix|cross",
     threads: config["training"]["threads"]
     priority: 10  # a training job: before any short job (README: Scheduling)
     resources:
@@ -129,17 +123,7 @@ rule mech_train:
         code=code("mech_train.py"),
         arch=lambda wc: wc.arch,
         seed=MECH_SEED,
-        image_size=config["sim"]["image_size"],
-        steps=config["training"]["steps"],
-        batch_size=config["training"]["batch_size"],
-        lr=config["training"]["lr"],
-        warmup_steps=config["training"]["warmup_steps"],
-        ema_decay=config["training"]["ema_decay"],
-        horizon=config["training"]["horizon"],
-        checkpoint_every=config["training"]["checkpoint_every"],
-        device=config["training"]["device"],
-        validate_every=config["training"]["validate_every"],
-        recipe=config["training"]["recipe"],
+        **train_params(),
         work_dir=lambda wc: f"results/work/mech/train_{wc.arch}_seed{MECH_SEED}",
     script:
         "../scripts/mech_train.py"
@@ -157,8 +141,6 @@ rule mech_evaluate:
         "results/logs/mech/eval_{arch}.log",
     benchmark:
         "results/benchmarks/mech/eval_{arch}.tsv"
-    wildcard_constraints:
-        arch="prefix|cross",
     threads: EVAL["threads"]
     resources:
         mem_mb=EVAL["mem_mb"],
@@ -166,12 +148,7 @@ rule mech_evaluate:
     params:
         code=code("evaluate.py"),
         model_info=mech_model_info,
-        n_envs=EVAL["n_envs"],
-        n_exec=EVAL["n_exec"],
-        settle_steps=EVAL["settle_steps"],
-        terminate_on_success=EVAL["terminate_on_success"],
-        horizon=EVAL["horizon"],
-        torch_threads=EVAL["torch_threads"],
+        **rollout_params(),
         seed=config["seed"],
     script:
         "../scripts/evaluate.py"
@@ -186,8 +163,6 @@ rule mech_labels:
         "results/mech/labels/{arch}.parquet",
     log:
         "results/logs/mech/labels_{arch}.log",
-    wildcard_constraints:
-        arch="prefix|cross",
     threads: 1
     resources:
         mem_mb=2000,
@@ -201,74 +176,43 @@ rule mech_labels:
         "../scripts/labels.py"
 
 
-# Two explicit rules, not a loop: Snakemake evaluates `script:` when the job runs, so a
-# loop variable in it would name the last iteration's script for every rule.
-rule mech_readout:
-    """Scene-matched readout of the executed task, one diagnosis model."""
-    input:
-        policy=f"{mech_model_dir('{arch}')}/policy.pt",
-        records="results/mech/eval/{arch}.parquet",
-        labels="results/mech/labels/{arch}.parquet",
-        episodes=[mech_episode_path(c) for c in MECH_CELLS],
-        demos=mech_demo_paths,
-        embeddings="results/mech/language/embeddings.npz",
-    output:
-        "results/mech/readout/{arch}.parquet",
-    log:
-        "results/logs/mech/readout_{arch}.log",
-    benchmark:
-        "results/benchmarks/mech/readout_{arch}.tsv"
-    wildcard_constraints:
-        arch="prefix|cross",
-    threads: 1
-    resources:
-        mem_mb=EVAL["mem_mb"],
-        runtime=60,
-    params:
-        code=code("mech_readout.py"),
-        suite=MECH_SUITE,
-        tasks=MECH_TASKS,
-        min_queries=MECH["min_queries"],
-        max_per_task=config["training"]["demos_per_task"],
-        settle_steps=EVAL["settle_steps"],
-        seed=config["seed"],
-        model_info=mech_model_info,
-    script:
-        "../scripts/mech_readout.py"
-
-
-rule mech_patching:
-    """Single-call patching toward each candidate's cache, one diagnosis model."""
-    input:
-        policy=f"{mech_model_dir('{arch}')}/policy.pt",
-        records="results/mech/eval/{arch}.parquet",
-        labels="results/mech/labels/{arch}.parquet",
-        episodes=[mech_episode_path(c) for c in MECH_CELLS],
-        demos=mech_demo_paths,
-        embeddings="results/mech/language/embeddings.npz",
-    output:
-        "results/mech/patching/{arch}.parquet",
-    log:
-        "results/logs/mech/patching_{arch}.log",
-    benchmark:
-        "results/benchmarks/mech/patching_{arch}.tsv"
-    wildcard_constraints:
-        arch="prefix|cross",
-    threads: 1
-    resources:
-        mem_mb=EVAL["mem_mb"],
-        runtime=60,
-    params:
-        code=code("mech_patching.py"),
-        suite=MECH_SUITE,
-        tasks=MECH_TASKS,
-        min_queries=MECH["min_queries"],
-        max_per_task=config["training"]["demos_per_task"],
-        settle_steps=EVAL["settle_steps"],
-        seed=config["seed"],
-        model_info=mech_model_info,
-    script:
-        "../scripts/mech_patching.py"
+# The readout (scene-matched readout of the executed task) and single-call patching (toward
+# each candidate's cache) of one diagnosis model: the same inputs and settings, generated
+# like report.smk's rules.  One script serves both and reads the analysis from the rule's
+# name (Snakemake evaluates `script:` when the job runs, so a loop variable there would
+# name the last iteration's script for every rule).
+for _k in ("readout", "patching"):
+    rule:
+        name:
+            f"mech_{_k}"
+        input:
+            policy=f"{mech_model_dir('{arch}')}/policy.pt",
+            records="results/mech/eval/{arch}.parquet",
+            labels="results/mech/labels/{arch}.parquet",
+            episodes=[mech_episode_path(c) for c in MECH_CELLS],
+            demos=mech_demo_paths,
+            embeddings="results/mech/language/embeddings.npz",
+        output:
+            f"results/mech/{_k}/{{arch}}.parquet",
+        log:
+            f"results/logs/mech/{_k}_{{arch}}.log",
+        benchmark:
+            f"results/benchmarks/mech/{_k}_{{arch}}.tsv"
+        threads: 1
+        resources:
+            mem_mb=EVAL["mem_mb"],
+            runtime=60,
+        params:
+            code=code("mech_analysis.py"),
+            suite=MECH_SUITE,
+            tasks=MECH_TASKS,
+            min_queries=MECH["min_queries"],
+            max_per_task=config["training"]["demos_per_task"],
+            **rollout_params(only=("settle_steps",)),
+            seed=config["seed"],
+            model_info=mech_model_info,
+        script:
+            "../scripts/mech_analysis.py"
 
 
 rule mech_injection:
@@ -285,8 +229,6 @@ rule mech_injection:
         "results/logs/mech/injection_{arch}.log",
     benchmark:
         "results/benchmarks/mech/injection_{arch}.tsv"
-    wildcard_constraints:
-        arch="prefix|cross",
     threads: EVAL["threads"]
     resources:
         mem_mb=EVAL["mem_mb"],
@@ -297,12 +239,7 @@ rule mech_injection:
         tasks=MECH_TASKS,
         n_rollouts=MECH["injection_rollouts"],
         model_info=mech_model_info,
-        n_envs=EVAL["n_envs"],
-        n_exec=EVAL["n_exec"],
-        settle_steps=EVAL["settle_steps"],
-        terminate_on_success=EVAL["terminate_on_success"],
-        horizon=EVAL["horizon"],
-        torch_threads=EVAL["torch_threads"],
+        **rollout_params(),
         seed=config["seed"],
     script:
         "../scripts/mech_injection.py"

@@ -19,6 +19,10 @@ def rl_model_dir(arch, method, scale, seed):
     return f"results/rl/models/{arch}/{method}/s{scale}/seed{seed}"
 
 
+#: The wildcard pattern of an RL model folder.
+RL_MODEL_DIR = rl_model_dir("{arch}", "{method}", "{scale}", "{seed}")
+
+
 def rl_eval_path(arch, method, scale, seed, suite):
     return f"results/rl/eval/{arch}/{method}/s{scale}/seed{seed}/{suite}.parquet"
 
@@ -40,7 +44,7 @@ def rl_block():
     from `eval` where the block leaves them."""
     out = {k: v for k, v in RL.items() if k not in ("arms", "scale", "threads", "mem_mb", "runtime")}
     out["n_exec"] = RL["n_exec"] if RL["n_exec"] is not None else EVAL["n_exec"]
-    out["settle_steps"] = EVAL["settle_steps"]
+    out.update(rollout_params(only=("settle_steps",)))
     return out
 
 
@@ -58,7 +62,7 @@ def rl_start_model(wc):
     problems = rl_arm_problems(config)
     if problems:
         raise ConfigError("\n".join(problems))
-    return f"results/models/{wc.arch}/{wc.method}/s{wc.scale}/seed{wc.seed}/policy.pt"
+    return f"{model_dir(wc.arch, wc.method, wc.scale, wc.seed)}/policy.pt"
 
 
 rule rl_train:
@@ -67,18 +71,13 @@ rule rl_train:
         policy=rl_start_model,
         embeddings="results/language/embeddings.npz",
     output:
-        policy="results/rl/models/{arch}/{method}/s{scale}/seed{seed}/policy.pt",
-        curve="results/rl/models/{arch}/{method}/s{scale}/seed{seed}/curve.csv",
-        config="results/rl/models/{arch}/{method}/s{scale}/seed{seed}/config.json",
+        policy=f"{RL_MODEL_DIR}/policy.pt",
+        curve=f"{RL_MODEL_DIR}/curve.csv",
+        config=f"{RL_MODEL_DIR}/config.json",
     log:
         "results/logs/rl/train_{arch}_{method}_s{scale}_seed{seed}.log",
     benchmark:
         "results/benchmarks/rl/train_{arch}_{method}_s{scale}_seed{seed}.tsv"
-    wildcard_constraints:
-        arch="prefix|cross",
-        method="standard|ect_data|ect_loss|original_ect_loss",
-        scale=r"\d+",
-        seed=r"\d+",
     threads: RL["threads"]
     priority: 10  # a long training job: before any short job (README: Scheduling)
     resources:
@@ -89,9 +88,7 @@ rule rl_train:
         rl=rl_block(),
         tasks=[list(t) for t in suite_tasks()],
         seed=config["seed"],
-        image_size=config["sim"]["image_size"],
-        control_hz=config["sim"]["control_hz"],
-        physics_dt=config["sim"]["physics_dt"],
+        **sim_params(),
         reserved=rl_reserved(),
         model_info=lambda wc: {"arch": wc.arch, "method": wc.method, "scale": int(wc.scale), "seed": int(wc.seed)},
         work_dir=lambda wc: f"results/work/rl/{wc.arch}_{wc.method}_s{wc.scale}_seed{wc.seed}",
@@ -102,7 +99,7 @@ rule rl_train:
 rule rl_evaluate:
     """Roll out one RL model on the stored episodes of one suite (every cell; as `evaluate`)."""
     input:
-        policy="results/rl/models/{arch}/{method}/s{scale}/seed{seed}/policy.pt",
+        policy=f"{RL_MODEL_DIR}/policy.pt",
         episodes=lambda wc: [episode_path(wc.suite, c) for c in EVAL["cells"]],
         embeddings="results/language/embeddings.npz",
     output:
@@ -111,11 +108,6 @@ rule rl_evaluate:
         "results/logs/rl/eval_{arch}_{method}_s{scale}_seed{seed}_{suite}.log",
     benchmark:
         "results/benchmarks/rl/eval_{arch}_{method}_s{scale}_seed{seed}_{suite}.tsv"
-    wildcard_constraints:
-        arch="prefix|cross",
-        method="standard|ect_data|ect_loss|original_ect_loss",
-        scale=r"\d+",
-        seed=r"\d+",
     threads: EVAL["threads"]
     resources:
         mem_mb=EVAL["mem_mb"],
@@ -124,12 +116,7 @@ rule rl_evaluate:
         code=code("evaluate.py"),
         model_info=lambda wc: {"arch": wc.arch, "method": wc.method, "scale": int(wc.scale), "seed": int(wc.seed),
                                "stage": "rl"},
-        n_envs=EVAL["n_envs"],
-        n_exec=EVAL["n_exec"],
-        settle_steps=EVAL["settle_steps"],
-        terminate_on_success=EVAL["terminate_on_success"],
-        horizon=EVAL["horizon"],
-        torch_threads=EVAL["torch_threads"],
+        **rollout_params(),
         seed=config["seed"],
     script:
         "../scripts/evaluate.py"

@@ -12,10 +12,6 @@ def training_jobs():
     ]
 
 
-def model_dir(arch, method, scale, seed):
-    return f"results/models/{arch}/{method}/s{scale}/seed{seed}"
-
-
 def all_model_paths():
     return [f"{model_dir(*j)}/policy.pt" for j in training_jobs()]
 
@@ -101,8 +97,6 @@ rule natural_pairs:
         "results/pairs/natural_pairs_s{scale}.csv",
     log:
         "results/logs/natural_pairs_s{scale}.log",
-    wildcard_constraints:
-        scale=r"\d+",
     params:
         code=code("natural_pairs.py"),
         scale=lambda wc: int(wc.scale),
@@ -122,20 +116,15 @@ rule train:
         embeddings="results/language/embeddings.npz",
         pairs="results/counterparts/pair_index.csv",
     output:
-        policy="results/models/{arch}/{method}/s{scale}/seed{seed}/policy.pt",
-        log_csv="results/models/{arch}/{method}/s{scale}/seed{seed}/log.csv",
-        config="results/models/{arch}/{method}/s{scale}/seed{seed}/config.json",
-        versions="results/models/{arch}/{method}/s{scale}/seed{seed}/versions.json",
-        validation="results/models/{arch}/{method}/s{scale}/seed{seed}/validation.json",
+        policy=f"{MODEL_DIR}/policy.pt",
+        log_csv=f"{MODEL_DIR}/log.csv",
+        config=f"{MODEL_DIR}/config.json",
+        versions=f"{MODEL_DIR}/versions.json",
+        validation=f"{MODEL_DIR}/validation.json",
     log:
         "results/logs/train/{arch}_{method}_s{scale}_seed{seed}.log",
     benchmark:
         "results/benchmarks/train/{arch}_{method}_s{scale}_seed{seed}.tsv"
-    wildcard_constraints:
-        arch="prefix|cross",
-        method="standard|ect_data|ect_loss|original_ect_loss",
-        scale=r"\d+",
-        seed=r"\d+",
     threads: config["training"]["threads"]
     priority: 20  # main-grid training first: the longest jobs, and the most rollouts wait on them (README: Scheduling)
     resources:
@@ -148,17 +137,7 @@ rule train:
         method=lambda wc: wc.method,
         scale=lambda wc: int(wc.scale),
         seed=lambda wc: int(wc.seed),
-        image_size=config["sim"]["image_size"],
-        steps=config["training"]["steps"],
-        batch_size=config["training"]["batch_size"],
-        lr=config["training"]["lr"],
-        warmup_steps=config["training"]["warmup_steps"],
-        ema_decay=config["training"]["ema_decay"],
-        horizon=config["training"]["horizon"],
-        checkpoint_every=config["training"]["checkpoint_every"],
-        device=config["training"]["device"],
-        validate_every=config["training"]["validate_every"],
-        recipe=config["training"]["recipe"],
+        **train_params(),
         work_dir=lambda wc: f"results/work/train/{wc.arch}_{wc.method}_s{wc.scale}_seed{wc.seed}",
     script:
         "../scripts/train.py"
