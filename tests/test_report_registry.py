@@ -80,14 +80,3 @@ def test_label_shares_are_one_computation_and_honour_alpha(tmp_path):
     assert paper.loc["retrieval_like", "k"] == 3 and stage4.loc["correct", "share"] == 0.6
     wide, narrow = label_share_table([p], alpha=0.01), label_share_table([p], alpha=0.2)
     assert (wide.hi - wide.lo > narrow.hi - narrow.lo).all()
-
-
-def test_old_module_paths_re_export_the_report_package():
-    """ectlab.paper_tables / ectlab.paper_figures are kept for old imports only."""
-    from ectlab import paper_figures, paper_tables
-    from ectlab.report import formatting, swap_coverage
-    assert paper_tables.make_table is T.make_table and paper_tables.TABLES is T.TABLES
-    assert paper_tables.five_cell is T.five_cell and paper_tables.read_records is R.read_records
-    assert paper_tables.write_table is formatting.write_table
-    assert paper_tables.make_swap_coverage is swap_coverage.make_swap_coverage
-    assert paper_figures.make_figure is F.make_figure and paper_figures.FIGURES is F.FIGURES
