@@ -220,7 +220,8 @@ def test_benchmark_rules_match_the_workflow():
     seen = 0
     for smk in glob.glob(os.path.join(ROOT, "workflow", "rules", "*.smk")):
         text = open(smk).read()
-        for m in re.finditer(r"^rule (\w+):(.*?)(?=^rule |\Z)", text, re.S | re.M):
+        # a rule's body: its indented lines (up to the next unindented line: a rule, a loop, a def)
+        for m in re.finditer(r"^rule (\w+):(.*?)(?=^\S|\Z)", text, re.S | re.M):
             rule, body = m.group(1), m.group(2)
             b = re.search(r"benchmark:\s*\n\s*f?\"results/benchmarks/([^\"]+)\"", body)
             if not b:
