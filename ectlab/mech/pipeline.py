@@ -6,21 +6,22 @@ import os
 from pathlib import Path
 from typing import Sequence
 
+from ..io.atomic import atomic_path
+
 MODEL_FIELDS = ("arch", "method", "scale", "seed")
 
 
 def _load_policy(path: str):
     from ..eval.rollout import load_policy_checked
-    from ..training.train import load_policy
+    from ..training.checkpoint import load_policy
     return load_policy_checked(path, lambda p: load_policy(p, use_ema=True))
 
 
 def _write(df, out_path: str | os.PathLike) -> Path:
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".partial")
-    df.to_parquet(tmp, engine="pyarrow", index=False)
-    os.replace(tmp, out)
+    with atomic_path(out) as tmp:
+        df.to_parquet(tmp, engine="pyarrow", index=False)
     return out
 
 
@@ -39,7 +40,7 @@ def load_queries(*, records_path: str, labels_path: str, episode_files, demo_fil
     """(queries, {key: Episode}) of one diagnosis model (:func:`ectlab.mech.readout.select_queries`)."""
     import pandas as pd
 
-    from ..eval.labels import DemoBank
+    from ..eval.trajectories import DemoBank
     from ..eval.rollout import read_records
     from .readout import select_queries
     records = read_records(records_path)
