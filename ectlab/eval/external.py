@@ -16,7 +16,9 @@ command (-1 open, +1 close).  The first ``eval.n_exec`` actions of every chunk a
 executed before the next call.
 
 Records, labels and tables come out exactly as for ectlab's own models; the model fields
-are ``arch="external"``, ``method=<name>``.
+are ``arch="external"``, ``method=<name>``.  A chunk that is not (B, H, 7), or holds a NaN
+or inf, stops the run with :class:`ectlab.eval.rollout.PolicyActionError` naming the
+policy, the episode and the step, and no records are written (the command line exits 1).
 
 Two reference policies ship with it (and test the interface):
 
@@ -42,6 +44,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import sys
 from pathlib import Path
 from typing import Sequence
 
@@ -223,8 +226,15 @@ def main(argv=None) -> int:
         policy, kwargs = external_spec(entry)
     else:
         policy = a.policy
-    print(evaluate_external(policy=policy, kwargs=kwargs, name=a.name, episode_files=a.episodes,
-                            out_path=a.out, n_envs=a.n_envs, n_exec=a.n_exec))
+    from .remote import RemotePolicyError
+    from .rollout import PolicyActionError
+    try:
+        res = evaluate_external(policy=policy, kwargs=kwargs, name=a.name, episode_files=a.episodes,
+                                out_path=a.out, n_envs=a.n_envs, n_exec=a.n_exec)
+    except (PolicySpecError, PolicyActionError, RemotePolicyError) as e:
+        print(f"ectlab.eval.external: error: {e}\nno records written to {a.out}", file=sys.stderr)
+        return 1
+    print(res)
     return 0
 
 

@@ -11,6 +11,12 @@ instructions. If ``act`` also accepts ``keys``, it receives one ``(episode key, 
 index)`` per row, so a stochastic policy can draw its noise per episode and give the same
 result however episodes are batched (:class:`FlowPolicyAdapter` does).
 
+Every chunk is checked before any of it reaches an env (:func:`check_chunks`, for every
+policy: ectlab's adapters, external factories, remote servers): (B, H, 7) with H >= 1,
+numeric, all finite.  Anything else stops the rollout with :class:`PolicyActionError`
+naming the policy, the episode and the step; :func:`evaluate` then returns nothing, so the
+job writes no records.
+
 Episode schedule (exactly, for every episode):
 
 1. ``env.reset()``, then ``env.set_state(episode.init_state)``;
@@ -54,7 +60,8 @@ The package, one room a module (every public name is re-exported here):
 * :mod:`.runner` -- :class:`EpisodeRunner` (one episode: schedule, termination, choice
   events, the record) and :func:`final_places`;
 * :mod:`.pool` -- :class:`RunnerPool`, the runner slots here or in worker subprocesses;
-* :mod:`.lockstep` -- :func:`evaluate` and :func:`evaluate_checkpoint`;
+* :mod:`.lockstep` -- :func:`evaluate`, :func:`evaluate_checkpoint` and the action check
+  (:func:`check_chunks`, :class:`PolicyActionError`);
 * :mod:`.records` -- :data:`RECORD_FIELDS`, :func:`write_records`, :func:`read_records`;
 * :mod:`.filmstrips` -- :func:`save_filmstrips`.
 
@@ -67,7 +74,7 @@ from __future__ import annotations
 from ..policy_adapter import CheckpointError, FlowPolicyAdapter, load_policy_checked
 from .config import DEFAULT_HORIZONS, RolloutConfig, suite_horizons
 from .filmstrips import save_filmstrips
-from .lockstep import OBS_KEYS, evaluate, evaluate_checkpoint
+from .lockstep import ACTION_DIM, OBS_KEYS, PolicyActionError, check_chunks, evaluate, evaluate_checkpoint
 from .pool import RunnerPool
 from .records import MODEL_FIELDS, RECORD_FIELDS, read_records, records_frame, write_records
 from .runner import (FIRST_CLOSE_THRESHOLD, GRASP_LIFT, PULL_TRAVEL, SETTLE_ACTION, EpisodeRunner, final_places,
@@ -78,7 +85,7 @@ __all__ = [
     "EpisodeRunner", "final_places", "place_candidates", "SETTLE_ACTION", "FIRST_CLOSE_THRESHOLD", "GRASP_LIFT",
     "PULL_TRAVEL",
     "RunnerPool",
-    "evaluate", "evaluate_checkpoint", "OBS_KEYS",
+    "evaluate", "evaluate_checkpoint", "OBS_KEYS", "ACTION_DIM", "PolicyActionError", "check_chunks",
     "MODEL_FIELDS", "RECORD_FIELDS", "records_frame", "write_records", "read_records",
     "save_filmstrips",
     "FlowPolicyAdapter", "load_policy_checked", "CheckpointError",

@@ -17,6 +17,43 @@ from .pool import RunnerPool
 from .records import MODEL_FIELDS
 
 OBS_KEYS = ("agentview_rgb", "eye_in_hand_rgb", "ee_pos", "ee_quat", "gripper_qpos", "joint_pos")
+ACTION_DIM = 7
+
+
+class PolicyActionError(ValueError):
+    """A policy returned actions the rollout cannot execute: not (B, H, 7) chunks with H >= 1,
+    not numeric, or with a NaN / inf value.  The message names the policy, the episode
+    (``suite/task/cell/episode``) and the step (the chunk index and the policy step at which
+    the chunk would have been executed).  The rollout stops at the first such chunk and
+    :func:`evaluate` returns no records, so no partial run is written as if complete."""
+
+
+def _policy_name(policy, info: dict) -> str:
+    """``<class> (arch/method/s<scale>/seed<seed>)`` (the model fields that are set)."""
+    desc = _progress_desc(info).removeprefix("evaluate").strip()
+    return type(policy).__name__ + (f" ({desc})" if desc else "")
+
+
+def check_chunks(chunks, policy_name: str, where: list[str]) -> np.ndarray:
+    """``chunks`` as float64 (B, H, 7) for the B rows described by ``where`` (one
+    ``"episode <key>, chunk <c> (policy step <t>)"`` each), or :class:`PolicyActionError`:
+    a wrong shape names the batch's first episode, a non-finite value the first row holding one."""
+    b = len(where)
+    try:
+        a = np.asarray(chunks, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise PolicyActionError(f"policy {policy_name} at {where[0]}: act() returned {type(chunks).__name__}, "
+                                f"not a numeric array ({e}); expected (B={b}, H, {ACTION_DIM}) action chunks") from None
+    if a.ndim != 3 or a.shape[0] != b or a.shape[1] < 1 or a.shape[2] != ACTION_DIM:
+        raise PolicyActionError(f"policy {policy_name} at {where[0]}" + (f" (batch of {b})" if b > 1 else "")
+                                + f": act() returned actions of shape {a.shape}, expected (B={b}, H>=1, "
+                                f"{ACTION_DIM}) chunks ({ACTION_DIM}: 6-d end-effector delta + gripper)")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        j, h, d = (int(v) for v in np.argwhere(bad)[0])
+        raise PolicyActionError(f"policy {policy_name} at {where[j]}: non-finite action value {float(a[j, h, d])} "
+                                f"(chunk row {h}, action dimension {d}); the rollout is stopped")
+    return a
 
 
 def _stack(obs_list: list[dict]) -> dict[str, np.ndarray]:
@@ -67,7 +104,8 @@ def evaluate(policy, episodes: Sequence[Episode], cfg: RolloutConfig | None = No
     pool = RunnerPool(cfg, n)
     records: list[dict | None] = [None] * len(eps)
     queue = list(range(len(eps)))
-    active: dict[int, tuple[int, dict, int]] = {}     # slot -> (episode index, obs, chunk index)
+    active: dict[int, tuple[int, dict, int, int]] = {}   # slot -> (episode index, obs, chunk index, policy steps)
+    name = _policy_name(policy, info)
     done = 0
 
     def start(slots):
@@ -81,7 +119,7 @@ def evaluate(policy, episodes: Sequence[Episode], cfg: RolloutConfig | None = No
             ops.append(("start", s, eps[i], cfg.horizon_for(eps[i].suite), f, bool(video and chosen)))
             idx.append(i)
         for (_, s, *_), i, obs in zip(ops, idx, pool.call(ops)):
-            active[s] = (i, obs, 0)
+            active[s] = (i, obs, 0, 0)
 
     try:
         start(range(n))
@@ -94,13 +132,13 @@ def evaluate(policy, episodes: Sequence[Episode], cfg: RolloutConfig | None = No
                 chunks = policy.act(obs, texts, keys=keys)
             else:
                 chunks = policy.act(obs, texts)
-            chunks = np.asarray(chunks, dtype=float)
-            if chunks.ndim != 3 or chunks.shape[0] != len(slots) or chunks.shape[2] != 7:
-                raise ValueError(f"policy.act must return (B={len(slots)}, H, 7) chunks, got {chunks.shape}")
+            chunks = check_chunks(chunks, name, [f"episode {eps[active[s][0]].key}, chunk {active[s][2]} "
+                                                 f"(policy step {active[s][3]})" for s in slots])
             res = pool.call([("run", s, chunks[j], cfg.n_exec) for j, s in enumerate(slots)])
+            ran = min(chunks.shape[1], max(1, cfg.n_exec))
             freed = []
             for s, (o, rec) in zip(slots, res):
-                i, _, c = active[s]
+                i, _, c, t = active[s]
                 if o is None:
                     rec.update({k: info.get(k) for k in info})
                     records[i] = rec
@@ -111,7 +149,7 @@ def evaluate(policy, episodes: Sequence[Episode], cfg: RolloutConfig | None = No
                     if progress is not None:
                         progress(done, len(eps))
                 else:
-                    active[s] = (i, o, c + 1)
+                    active[s] = (i, o, c + 1, t + ran)
             if freed:
                 start(freed)
     finally:
