@@ -11,11 +11,16 @@ from pathlib import Path
 import h5py
 import pandas as pd
 import pytest
+from conftest import find_snakemake, require_snakemake
 
 REPO = Path(__file__).resolve().parents[1]
-SNAKEMAKE = shutil.which("snakemake", path=str(Path(sys.executable).parent))
+SNAKEMAKE = find_snakemake()
 
-pytestmark = pytest.mark.skipif(SNAKEMAKE is None, reason="snakemake not installed next to the interpreter")
+
+@pytest.fixture(scope="module", autouse=True)
+def _snakemake_present():
+    """Skip the module without snakemake, fail it under CI (tests/conftest.py)."""
+    require_snakemake()
 
 
 def _run(cwd, *args, timeout=1800, env_extra=None):

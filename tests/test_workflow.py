@@ -14,18 +14,21 @@ from pathlib import Path
 
 import pytest
 import yaml
+from conftest import find_snakemake, require_snakemake
 
 REPO = Path(__file__).resolve().parents[1]
-SNAKEMAKE = shutil.which("snakemake", path=str(Path(sys.executable).parent))
+SNAKEMAKE = find_snakemake()
 RULES = ["demos", "demo_stats", "scenes_figure", "counterparts", "pair_index", "counterpart_yield",
          "counterpart_separability", "conditional_support_figure", "counterpart_filmstrip", "embed_instructions", "data_subsets", "train",
          "training_curves", "validation_table", "eval_episodes", "oracle_suite", "oracle_check", "evaluate",
          "evaluate_replay", "labels", "label_table", "all"]
 N_SUITES = 4
 
-pytestmark = pytest.mark.skipif(
-    SNAKEMAKE is None, reason=f"snakemake not installed next to {sys.executable}"
-)
+
+@pytest.fixture(scope="module", autouse=True)
+def _snakemake_present():
+    """Skip the module without snakemake, fail it under CI (tests/conftest.py)."""
+    require_snakemake()
 
 
 _WORKDIR: list[Path] = []
