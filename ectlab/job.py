@@ -29,6 +29,15 @@ Usage -- the first statement of a rule script, before anything heavy is imported
    stderr, kept before step 3), so a bad input names itself without opening the log; the
    script exits non-zero as usual.
 
+5. **Fault holds** (:func:`fault_hold`, for the kill -9 tests): with
+   ``ECTLAB_FAULT_HOLD=[<rule>:]<point>[,...]`` set, a job that reaches a named point (in a
+   job of ``<rule>`` only, if given: the rule :func:`job` was called for) prints
+   ``ECTLAB_FAULT_HOLD: holding at <point> ...`` and waits there to be killed, so a test can
+   kill it in a known state (a checkpoint written, an evaluation half done) instead of after
+   a guessed delay.  Points: ``train_checkpoint`` (after the first intermediate
+   checkpoint), ``evaluate_episode`` (after the first episode of a rollout, before any
+   record is written).  Unset, nothing changes.
+
 Import the heavy modules (numpy users, torch, mujoco, matplotlib) *after* the call, as
 above; :func:`job` itself imports nothing beyond the standard library.  The same helper
 works outside Snakemake for tests: pass any namespace holding an object with ``threads``
@@ -41,7 +50,7 @@ import sys
 import traceback
 from typing import Any, Mapping
 
-__all__ = ["job", "THREAD_VARS"]
+__all__ = ["job", "THREAD_VARS", "HOLD_ENV", "HOLD_POINTS", "fault_hold"]
 
 #: environment variables that cap the native thread pools (OpenMP, OpenBLAS, MKL)
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -103,9 +112,35 @@ def job(namespace: Mapping[str, Any] | Any) -> Any:
         smk = namespace["snakemake"]
     else:
         smk = namespace
+    global _RULE
+    _RULE = getattr(smk, "rule", None)
     _set_threads(getattr(smk, "threads", 1))
     os.environ.setdefault("MPLBACKEND", "Agg")
     logs = list(getattr(smk, "log", []) or [])
     if logs:
         sys.excepthook = _excepthook(_capture(logs[0]))
     return smk
+
+
+_RULE: str | None = None     # the rule of the job this process runs (set by job())
+
+#: the environment variable naming the fault-hold points (module docstring, item 5)
+HOLD_ENV = "ECTLAB_FAULT_HOLD"
+HOLD_POINTS = ("train_checkpoint", "evaluate_episode")
+
+
+def fault_hold(point: str, what: str) -> None:
+    """Wait here to be killed if ``$ECTLAB_FAULT_HOLD`` names ``point`` (module docstring,
+    item 5); return at once otherwise.  An unknown point in the variable is an error."""
+    if point not in HOLD_POINTS:
+        raise ValueError(f"unknown fault-hold point {point!r} (known: {HOLD_POINTS})")
+    wanted = [w.strip().rpartition(":") for w in os.environ.get(HOLD_ENV, "").split(",") if w.strip()]
+    unknown = sorted({p for _, _, p in wanted} - set(HOLD_POINTS))
+    if unknown:
+        raise ValueError(f"{HOLD_ENV}={os.environ[HOLD_ENV]!r}: unknown point(s) {unknown} (known: {HOLD_POINTS})")
+    if not any(p == point and (not rule or rule == _RULE) for rule, _, p in wanted):
+        return
+    import time
+    print(f"{HOLD_ENV}: holding at {point} ({what}) until killed", flush=True)
+    while True:
+        time.sleep(3600)

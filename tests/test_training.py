@@ -557,3 +557,67 @@ def test_corrupt_inputs_are_named_by_path(demo_dir, emb, tmp_path):
     npz.write_bytes(b"PK\x03\x04 not really a zip")
     with pytest.raises(ValueError, match=f"embeddings file is corrupt .*: {npz}"):
         load_embeddings(npz)
+
+
+_KILLED_TRAIN = """
+import json, sys
+import numpy as np
+from ectlab.training.config import TrainConfig
+from ectlab.training.train import train
+cfg = TrainConfig.from_dict(json.load(open(sys.argv[1])))
+z = np.load(sys.argv[2])
+train(cfg, sys.argv[3], embeddings=dict(zip(z["texts"].tolist(), z["embeddings"])))
+"""
+
+
+def test_kill9_after_a_checkpoint_resumes_from_it(demo_dir, emb, tmp_path, capsys):
+    """A training process killed with SIGKILL once its first checkpoint (update 2 of 4) is
+    on disk -- held there by ECTLAB_FAULT_HOLD, so the kill does not race the run -- is
+    resumed from that checkpoint by the next call (which says so) and ends bit-identical
+    to an uninterrupted run: weights, optimizer, RNG states, log."""
+    import json
+    import os
+    import signal
+    import subprocess
+    import sys
+    cfg = cfg_for(demo_dir, "standard", steps=4, checkpoint_every=2)
+    train(cfg, tmp_path / "straight", embeddings=emb)
+    (tmp_path / "cfg.json").write_text(json.dumps(cfg.to_dict()))
+    np.savez(tmp_path / "emb.npz", texts=np.array(list(emb)), embeddings=np.stack(list(emb.values())))
+    out = tmp_path / "killed"
+    env = {**os.environ, "ECTLAB_FAULT_HOLD": "train_checkpoint"}
+    proc = subprocess.Popen([sys.executable, "-c", _KILLED_TRAIN, str(tmp_path / "cfg.json"),
+                             str(tmp_path / "emb.npz"), str(out)], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        line = ""
+        while "ECTLAB_FAULT_HOLD: holding at train_checkpoint" not in line:
+            line = proc.stdout.readline()
+            assert line or proc.poll() is None, "the training process ended without holding"
+        assert (out / "policy.pt").is_file()
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    assert load_checkpoint(out / "policy.pt")["step"] == 2
+    assert pd.read_csv(out / "log.csv")["step"].tolist() == [1, 2]
+    capsys.readouterr()
+    r = train(cfg, out, embeddings=emb)
+    assert f"{out / 'policy.pt'}: resumed from update 2 of 4" in capsys.readouterr().out
+    assert r["start_step"] == 2 and r["end_step"] == 4
+    a, b = load_checkpoint(tmp_path / "straight" / "policy.pt"), load_checkpoint(out / "policy.pt")
+    for key in ("model", "ema", "optimizer", "scheduler", "step", "rng", "norm_stats"):
+        _assert_same_state(a[key], b[key])
+    assert (out / "log.csv").read_bytes() == (tmp_path / "straight" / "log.csv").read_bytes()
+
+
+def test_fault_hold_points_are_checked(monkeypatch):
+    from ectlab import job as J
+    monkeypatch.setenv("ECTLAB_FAULT_HOLD", "evaluate:train_checkpoint")
+    monkeypatch.setattr(J, "_RULE", "train")
+    J.fault_hold("train_checkpoint", "not this rule's")          # returns: the hold is for rule evaluate only
+    monkeypatch.setenv("ECTLAB_FAULT_HOLD", "train_chekpoint")
+    with pytest.raises(ValueError, match=r"unknown point\(s\) \['train_chekpoint'\]"):
+        J.fault_hold("train_checkpoint", "")
+    with pytest.raises(ValueError, match="unknown fault-hold point 'nowhere'"):
+        J.fault_hold("nowhere", "")

@@ -50,6 +50,7 @@ from typing import Mapping
 import numpy as np
 import torch
 
+from ..job import fault_hold
 from ..policy import FlowMatchingPolicy, PolicyConfig, make_policy
 from ..progress import Progress
 from ..seeding import derive_seed
@@ -512,6 +513,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
         _set_rng_state(ckpt["rng"], gen, sampler)
         start = int(ckpt["step"])
         _trim_log(out / LOG, start)
+        print(f"{ckpt_path}: resumed from update {start} of {cfg.steps}", flush=True)
     elif (out / LOG).exists():
         (out / LOG).unlink()
 
@@ -586,6 +588,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
             if cfg.checkpoint_every and (step + 1) % cfg.checkpoint_every == 0 and step + 1 < end:
                 logf.flush()
                 checkpoint(step + 1)
+                fault_hold("train_checkpoint", f"checkpoint of update {step + 1} written to {ckpt_path}")
         bar.close()
         logf.flush()
     if end > start or not ckpt_path.exists():

@@ -9,6 +9,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from ...job import fault_hold
 from ...progress import Progress
 from ..cells import Episode
 from ..policy_adapter import load_policy_checked
@@ -146,6 +147,8 @@ def evaluate(policy, episodes: Sequence[Episode], cfg: RolloutConfig | None = No
                     freed.append(s)
                     done += 1
                     bar.update()
+                    if done == 1:
+                        fault_hold("evaluate_episode", f"1 of {len(eps)} episodes rolled out, no record written")
                     if progress is not None:
                         progress(done, len(eps))
                 else:
