@@ -47,14 +47,28 @@ def workdir() -> Path:
     return _WORKDIR[0]
 
 
+_RUNS: dict[tuple[str, ...], subprocess.CompletedProcess] = {}
+
+
 def snakemake(*args: str, timeout: int = 300) -> subprocess.CompletedProcess:
-    """Run snakemake in a pristine copy of the workflow and return the finished process."""
+    """Run snakemake in a pristine copy of the workflow and return the finished process.
+
+    Dry runs only read the workflow and its config files (the copy never gets results), so
+    one with the same arguments is run once per session and its result reused: the smoke
+    config's plan of ``all``, which three tests read, costs one Snakemake start instead
+    of three (each ~20 s idle, ~110 s on a busy 2-core machine).  Config files the tests
+    write go to their own tmp_path, so different contents never share arguments."""
+    if "-n" in args and args in _RUNS:
+        return _RUNS[args]
     env = dict(os.environ)
     env.pop("MUJOCO_GL", None)
-    return subprocess.run(
+    res = subprocess.run(
         [SNAKEMAKE, *args],
         cwd=workdir(), env=env, capture_output=True, text=True, timeout=timeout,
     )
+    if "-n" in args:
+        _RUNS[args] = res
+    return res
 
 
 def job_counts(output: str) -> dict[str, int]:
