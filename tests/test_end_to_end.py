@@ -5,6 +5,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -152,43 +153,147 @@ def test_library_edit_reruns_exactly_the_jobs_that_import_it(smoke_run, tmp_path
         assert f"rule {rule}:" not in out, rule
 
 
-def _kill_during(cwd: Path, rule: str, delay: float = 1.5, timeout: float = 1200) -> str:
-    """Start ``snakemake -j2 all`` on the smoke config, wait until it launches a job of
-    ``rule``, let that job run ``delay`` seconds, then SIGKILL the whole process group
-    (Snakemake and every job).  Returns the log up to the kill."""
+def _job_blocks(log: str, rule: str) -> list[dict[str, str]]:
+    """The job blocks Snakemake printed for ``rule`` (``rule <name>:`` then indented
+    ``key: value`` lines): one dict per job, e.g. ``output``, ``log``, ``jobid``."""
+    blocks, cur = [], None
+    for line in log.splitlines():
+        s = line.strip()
+        if s in (f"rule {rule}:", f"localrule {rule}:"):
+            cur = {}
+            blocks.append(cur)
+        elif cur is not None and line.startswith("    ") and ": " in s:
+            k, v = s.split(": ", 1)
+            cur[k] = v
+        else:
+            cur = None
+    return blocks
+
+
+def _kill_during(cwd: Path, rule: str, delay: float = 1.5, hold: str | None = None, ready=None,
+                 timeout: float = 1800) -> tuple[str, dict[str, str]]:
+    """Start ``snakemake -j2 all`` on the smoke config and SIGKILL the whole process group
+    (Snakemake and every job) while a job of ``rule`` runs.  Without ``hold``: ``delay``
+    seconds after Snakemake launches the job.  With ``hold`` (``<rule>:<point>`` of
+    :func:`ectlab.job.fault_hold`, set in ``ECTLAB_FAULT_HOLD`` for this run only): once the
+    job's log says it holds there and ``ready(job)`` (if given) is true, e.g. its checkpoint
+    file exists.  Returns the log up to the kill and the killed job's block
+    (:func:`_job_blocks`)."""
     env = dict(os.environ)
     env.pop("MUJOCO_GL", None)
+    if hold:
+        env["ECTLAB_FAULT_HOLD"] = hold
     proc = subprocess.Popen([SNAKEMAKE, "-j2", "all", "--configfile", "config/smoke.yaml"], cwd=cwd, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
-    lines, t0 = [], time.time()
-    try:
+    lines: list[str] = []
+
+    def read():
         for line in proc.stdout:
             lines.append(line)
-            if line.strip() == f"rule {rule}:" or line.strip().startswith(f"localrule {rule}:"):
-                time.sleep(delay)
-                break
-            assert time.time() - t0 < timeout, f"no {rule} job started"
-        else:
-            raise AssertionError(f"the run ended before a {rule} job started:\n{''.join(lines)[-3000:]}")
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    t0, job, seen = time.time(), None, None
+    try:
+        while job is None:
+            assert time.time() - t0 < timeout, f"no {rule} job reached its kill point:\n{''.join(lines)[-3000:]}"
+            if proc.poll() is not None and not reader.is_alive():
+                raise AssertionError(f"the run ended before a {rule} job was killed:\n{''.join(lines)[-3000:]}")
+            blocks = _job_blocks("".join(lines), rule)
+            if not hold:
+                if blocks:
+                    if seen is None:
+                        seen = time.time()
+                    elif time.time() - seen >= delay:
+                        job = blocks[0]
+            else:
+                for b in blocks:
+                    lp = cwd / b.get("log", "no log")
+                    if (lp.is_file() and "ECTLAB_FAULT_HOLD: holding at" in lp.read_text(errors="replace")
+                            and (ready is None or ready(b))):
+                        job = b
+                        break
+            time.sleep(0.2)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-    return "".join(lines)
+        reader.join(timeout=10)
+    return "".join(lines), job
+
+
+def _planned_outputs(cwd: Path, rule: str) -> set[str]:
+    """Every output path of the ``rule`` jobs a dry run of ``all`` plans."""
+    plan = _run(cwd, "-n", "all", "--configfile", "config/smoke.yaml")
+    out = plan.stdout + plan.stderr
+    assert plan.returncode == 0, out[-3000:]
+    return {p.strip() for b in _job_blocks(out, rule) for p in b.get("output", "").split(",") if p.strip()}
+
+
+def _train_work_dir(job: dict[str, str]) -> str:
+    """results/work/train/<arch>_<method>_s<scale>_seed<seed> of a train job's block."""
+    wc = dict(kv.split("=", 1) for kv in job["wildcards"].split(", "))
+    return f"results/work/train/{wc['arch']}_{wc['method']}_s{wc['scale']}_seed{wc['seed']}"
+
+
+def _same_content(a, b) -> bool:
+    import torch
+    if isinstance(a, torch.Tensor):
+        return isinstance(b, torch.Tensor) and a.dtype == b.dtype and a.shape == b.shape and torch.equal(a, b)
+    if isinstance(a, dict):
+        return isinstance(b, dict) and list(a) == list(b) and all(_same_content(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return type(a) is type(b) and len(a) == len(b) and all(_same_content(x, y) for x, y in zip(a, b))
+    return type(a) is type(b) and a == b
+
+
+def _same_output(a: Path, b: Path) -> bool:
+    """Byte-identical files; a torch checkpoint (``.pt``) compares by content instead: every
+    key in order, every tensor (dtype, shape, values) and value equal.  Its bytes are not
+    reproducible across a resume: the pickle memoises strings by object identity (a key read
+    back from the checkpoint is another object than the config's), and the archive's
+    ``.data/serialization_id`` is derived from the records' checksums (measured: a resumed
+    and an uninterrupted smoke training job differ in these two records, nothing else)."""
+    if a.suffix == ".pt":
+        import torch
+        return _same_content(torch.load(a, map_location="cpu", weights_only=True),
+                             torch.load(b, map_location="cpu", weights_only=True))
+    return a.read_bytes() == b.read_bytes()
 
 
 def test_kill9_during_counterparts_training_and_evaluation_is_survived(smoke_run, tmp_path):
-    """kill -9 of Snakemake and all its jobs during counterpart replay, then during
-    training, then during evaluation; after `snakemake --unlock` a plain rerun of
-    `snakemake -j2 all` (the workflow profile reruns incomplete jobs) finishes the run, and
-    every table is byte-identical to the uninterrupted smoke run's."""
+    """kill -9 of Snakemake and all its jobs during counterpart replay (1.5 s in), then
+    during training once a job has written its first checkpoint (update 2 of 4; the job
+    holds there, ECTLAB_FAULT_HOLD), then during evaluation once a job has rolled out its
+    first episode.  After each kill and `snakemake --unlock`: the killed job itself is
+    planned again (its outputs, not just some job of the rule); a killed evaluation left
+    no records; the killed job, rerun on its own, resumes where it can (training: from its
+    checkpoint, as its log says) and writes outputs byte-identical to the uninterrupted
+    smoke run's (a checkpoint: identical content, :func:`_same_output`).  A plain rerun of `snakemake -j2 all` then finishes the run and every
+    table is byte-identical to the smoke run's."""
+    import torch
     d = _copy_workflow(tmp_path / "killed")
-    for rule in ("counterparts", "train", "evaluate"):
-        _kill_during(d, rule)
+    for rule, hold, ready in (
+            ("counterparts", None, None),
+            ("train", "train:train_checkpoint", lambda job: (d / _train_work_dir(job) / "policy.pt").is_file()),
+            ("evaluate", "evaluate:evaluate_episode", None)):
+        _, job = _kill_during(d, rule, hold=hold, ready=ready)
+        outputs = [p.strip() for p in job["output"].split(",")]
+        if rule == "train":
+            ckpt = torch.load(d / _train_work_dir(job) / "policy.pt", map_location="cpu", weights_only=True)
+            assert ckpt["step"] == 2, ckpt["step"]            # smoke: 4 updates, a checkpoint every 2
+        if rule == "evaluate":
+            assert not any((d / p).exists() for p in outputs), "a killed evaluation left records"
+            assert not list((d / Path(outputs[0]).parent).glob("*.partial")), "a killed evaluation left a partial file"
         assert _run(d, "--unlock", "--configfile", "config/smoke.yaml").returncode == 0
-        plan = _run(d, "-n", "all", "--configfile", "config/smoke.yaml")
-        out = plan.stdout + plan.stderr
-        assert plan.returncode == 0, out[-3000:]
-        assert f"rule {rule}:" in out, f"the kill during {rule} left no {rule} work to redo"
+        planned = _planned_outputs(d, rule)
+        assert set(outputs) <= planned, f"the killed {rule} job is not planned again: {outputs} vs {sorted(planned)}"
+        res = _run(d, "-j2", *outputs, "--configfile", "config/smoke.yaml")     # the killed job, on its own
+        assert res.returncode == 0, (res.stdout + res.stderr)[-4000:]
+        if rule == "train":
+            log = (d / job["log"]).read_text()
+            assert f"{_train_work_dir(job)}/policy.pt: resumed from update 2 of 4" in log, log[-3000:]
+            assert "ECTLAB_FAULT_HOLD" not in log and "training from scratch" not in log, log[-3000:]
+        differ = [p for p in outputs if not _same_output(d / p, smoke_run / p)]
+        assert not differ, f"the rerun killed {rule} job's outputs differ from the uninterrupted run's: {differ}"
     res = _run(d, "-j2", "all", "--configfile", "config/smoke.yaml")
     assert res.returncode == 0, (res.stdout + res.stderr)[-4000:]
     ref = sorted(p.relative_to(smoke_run) for p in (smoke_run / "results/tables").rglob("*") if p.is_file())
