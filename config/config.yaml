@@ -188,8 +188,10 @@ rl:                      # RL post-training with PPO (paper App. G.4, pi-RL; ect
   learn_noise: false     # true: sigma learnable per step and action dim, clamped to [noise_min, noise_max]
   noise_min: 0.01
   noise_max: 0.5
-  lr: 0.00003            # Adam learning rate of the policy
-  value_lr: 0.0003       # Adam learning rate of the value head
+  lr: 0.000005           # Adam learning rate of the policy   } RLinf's stock PPO settings for pi0.5 (the paper's
+  value_lr: 0.0001       # Adam learning rate of the value head } recipe; libero_spatial_ppo_openpi_pi05.yaml);
+                         # 3e-5 / 3e-4 / 4 passes moved the policy out of the clip range (mean clip fraction 0.68,
+                         # approx. KL 0.4 per update, training-time success 87.5% -> 80%; docs/rl.md)
   noise_lr: 0.0003       # Adam learning rate of log sigma (learn_noise only)
   clip: 0.2              # PPO ratio clip
   gamma: 0.99            # discount per chunk
@@ -197,7 +199,7 @@ rl:                      # RL post-training with PPO (paper App. G.4, pi-RL; ect
   value_coef: 0.5        # weight of the value loss
   entropy_coef: 0.0      # entropy bonus (moves a learnable sigma only)
   kl_coef: 0.0           # KL penalty to the imitation start (0 = off)
-  ppo_epochs: 4          # passes over each update's rollout
+  ppo_epochs: 1          # passes over each update's rollout (RLinf's stock update_epoch)
   minibatch: 128         # transitions per optimiser step
   grad_clip: 1.0         # global gradient-norm clip
   ratio_level: chunk     # chunk: one ratio per chain (its full log-prob); dim: one per chunk entry

@@ -76,5 +76,7 @@ rl:                      # pi-RL as the paper runs it (App. G.4: RLinf's stock P
   minibatch: 2048        # global batch 2048
   device: auto           # a GPU when there is one (the simulators stay on the CPU)
   mem_mb: 32000          # 64 x 8 episodes of 128 px observations are held for each update
-                         # not stated in the paper (config.yaml's values apply): noise scale, learning rates,
-                         # clip, GAE, PPO passes per update, value / entropy / KL weights
+                         # from config.yaml, which follows RLinf's stock pi0.5 settings the paper names: learning
+                         # rates 5e-6 / 1e-4, one PPO pass per update, clip 0.2, gamma 0.99, GAE lambda 0.95,
+                         # gradient clip 1.0, no KL or entropy term; ours, not stock: the noise scale 0.1, Adam's
+                         # betas (0.9, 0.999; stock 0.9, 0.95) and no weight decay (stock 0.01)

@@ -23,8 +23,8 @@ class RLConfig:
     learn_noise: bool = False        # learn sigma per flow step and action dimension
     noise_min: float = 0.01          # clamp of a learnable sigma
     noise_max: float = 0.5
-    lr: float = 3e-5                 # Adam learning rate of the policy (encoder and action model)
-    value_lr: float = 3e-4           # Adam learning rate of the value head
+    lr: float = 5e-6                 # Adam learning rate of the policy (encoder and action model); RLinf's stock
+    value_lr: float = 1e-4           # Adam learning rate of the value head; RLinf's stock
     noise_lr: float = 3e-4           # Adam learning rate of log sigma (learn_noise only)
     clip: float = 0.2                # PPO ratio clip epsilon
     gamma: float = 0.99              # discount per chunk step
@@ -32,7 +32,7 @@ class RLConfig:
     value_coef: float = 0.5          # weight of the value loss 0.5 (V - R)^2
     entropy_coef: float = 0.0        # weight of the chain's entropy bonus (only moves a learnable sigma)
     kl_coef: float = 0.0             # weight of a KL penalty to the imitation start (k3 estimator); 0 = off
-    ppo_epochs: int = 4              # passes over each update's rollout data
+    ppo_epochs: int = 1              # passes over each update's rollout data (RLinf's stock update_epoch)
     minibatch: int = 128             # transitions (chunks) per optimiser step
     grad_clip: float = 1.0           # global gradient-norm clip (<= 0: off)
     ratio_level: str = "chunk"       # "chunk": one ratio per chain (its full likelihood); "dim": one per action entry
