@@ -25,13 +25,13 @@ import numpy as np
 import torch
 import yaml
 
-from ectlab.counterparts import build_counterparts
+from ectlab.data.counterparts import build_counterparts
 from ectlab.eval.rollout import FlowPolicyAdapter, RolloutConfig, evaluate
 from ectlab.layout_study.cells import LAYOUT_CELLS, make_layout_episodes
 from ectlab.layout_study.demos import generate_layout_demos
 from ectlab.layout_study.family import OBJECTS, instruction, paraphrase
 from ectlab.policy import PolicyConfig, make_policy
-from ectlab.transforms import Transform
+from ectlab.data.transforms import Transform
 
 
 def main() -> None:

@@ -6,7 +6,7 @@ Usage -- the first statement of a rule script, before anything heavy is imported
 
     snakemake = job(globals())          # the object Snakemake's `script:` injects
 
-    from ectlab.demos import generate_demos   # noqa: E402  (after job(): threads are set)
+    from ectlab.data.demos import generate_demos   # noqa: E402  (after job(): threads are set)
 
     p = snakemake.params
     print(generate_demos(out_path=snakemake.output[0], ...))

@@ -18,7 +18,7 @@ def rel(paths):
 
 def test_closure_follows_absolute_relative_and_function_level_imports():
     demos = rel(module_closure(SCRIPTS / "demos.py"))
-    assert {"__init__.py", "demos.py", "expert.py", "sim/env.py", "tasks/suites.py"} <= demos
+    assert {"__init__.py", "data/__init__.py", "data/demos.py", "data/expert.py", "sim/env.py", "tasks/suites.py"} <= demos
     assert "training/train.py" not in demos and "policy/base.py" not in demos
     train = rel(module_closure(SCRIPTS / "train.py"))
     # train.py imports validation inside a function, validation imports samplers relatively

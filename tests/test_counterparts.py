@@ -6,14 +6,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ectlab.counterparts import PAIR_COLUMNS, build_counterparts, load_summaries, merge_pair_indices, yield_table
-from ectlab.demos import demo_names, generate_demos, load_scene, open_demo_file
-from ectlab.expert import top_down
+from ectlab.data.counterparts import PAIR_COLUMNS, build_counterparts, load_summaries, merge_pair_indices, yield_table
+from ectlab.data.demos import demo_names, generate_demos, load_scene, open_demo_file
+from ectlab.data.expert import top_down
 from ectlab.sim.env import ManipulationEnv, mat_to_quat, quat_to_mat
 from ectlab.tasks.predicates import goal_status
 from ectlab.tasks.spec import sample_scene
 from ectlab.tasks.suites import get_task
-from ectlab.transforms import Transform
+from ectlab.data.transforms import Transform
 
 MIRRORS = [Transform("mirror_x", "x"), Transform("mirror_y", "y"), Transform("mirror_xy", "xy")]
 
@@ -124,7 +124,7 @@ class _SceneOnly(Transform):
 
 
 def test_replay_filter_rejects_a_path_that_does_not_fit_the_scene(built):
-    from ectlab.counterparts import replay_counterpart
+    from ectlab.data.counterparts import replay_counterpart
     demo = built[0]
     with open_demo_file(demo) as f:
         g = f["data/demo_0"]
@@ -176,7 +176,7 @@ def test_same_seed_identical_counterparts(built, tmp_path, monkeypatch, capsys):
 
 
 def test_replay_step_cap():
-    from ectlab.counterparts import MAX_REPLAY_STEPS, replay_step_cap
+    from ectlab.data.counterparts import MAX_REPLAY_STEPS, replay_step_cap
     assert replay_step_cap(100, 1.5, 50) == 200
     assert replay_step_cap(101, 1.5, 50) == 202            # ceil(151.5) + 50
     assert replay_step_cap(700, 1.5, 50) == MAX_REPLAY_STEPS
@@ -201,7 +201,7 @@ def test_too_small_step_budget_filters_every_replay(built, tmp_path, monkeypatch
 def test_counterpart_scenes_pass_the_evaluation_validity_check():
     """Goal's x- and xy-mirrors put the cabinet off the table over the arm's home pose and
     are rejected before any replay; the y-mirror and Spatial's mirrors are valid scenes."""
-    from ectlab.counterparts import scene_invalid_reason
+    from ectlab.data.counterparts import scene_invalid_reason
     rng = np.random.default_rng(3)
     goal = get_task("goal", "goal_00")
     for _ in range(5):

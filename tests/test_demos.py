@@ -6,9 +6,9 @@ import h5py
 import numpy as np
 import pytest
 
-from ectlab.demos import (DemoFileError, demo_names, demo_stats_table, generate_demos, load_scene,
+from ectlab.data.demos import (DemoFileError, demo_names, demo_stats_table, generate_demos, load_scene,
                           open_demo_file)
-from ectlab.expert import WAYPOINT_FIELDS
+from ectlab.data.expert import WAYPOINT_FIELDS
 from ectlab.sim.env import ManipulationEnv
 
 ARGS = dict(suite="object", task="object_00", n_demos=2, max_attempts=6, seed=3, layout_noise=0.02,
@@ -75,7 +75,7 @@ def test_same_seed_same_arrays(demo_file, tmp_path, monkeypatch, capsys):
 
 _GENERATE = """
 import sys
-from ectlab.demos import generate_demos
+from ectlab.data.demos import generate_demos
 args = dict(suite="object", task="object_00", n_demos=2, max_attempts=6, seed=3, layout_noise=0.02,
             waypoint_noise=0.005, image_size=32, control_hz=20, physics_dt=0.002)
 if sys.argv[2] == "after_other":

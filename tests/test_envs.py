@@ -9,7 +9,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import ectlab.envs as E
-from ectlab.demos import OBS_KEYS, demo_names, generate_demos, open_demo_file
+from ectlab.data.demos import OBS_KEYS, demo_names, generate_demos, open_demo_file
 from ectlab.eval.cells import CELLS, CellError, base_scene, make_episodes, perturb, task_options, task_text
 from ectlab.eval.probes import PROBE_RULES, probe_options
 from ectlab.eval.rollout import DEFAULT_HORIZONS, RolloutConfig, evaluate

@@ -40,7 +40,7 @@ def test_a_do_nothing_policy_scores_zero_and_collapses(episode_files, tmp_path):
 
 
 def test_replay_policy_matches_the_replay_reference(episode_files, tmp_path):
-    from ectlab.demos import generate_demos
+    from ectlab.data.demos import generate_demos
     from ectlab.eval.cells import load_episodes
     from ectlab.eval.replay import NearestDemoReplay, load_demo_bank
     from ectlab.eval.rollout import RolloutConfig, evaluate

@@ -4,14 +4,14 @@ import json
 import numpy as np
 import pytest
 
-from ectlab.demos import generate_demos
+from ectlab.data.demos import generate_demos
 from ectlab.eval import choice_labels as CL
 from ectlab.eval import labels as L
 from ectlab.eval import stress as ST
 from ectlab.eval import trajectories as TJ
 from ectlab.eval.cells import base_scene, invalid_reason
 from ectlab.eval.rollout import suite_horizons
-from ectlab.expert import run_expert
+from ectlab.data.expert import run_expert
 from ectlab.sim.env import ManipulationEnv
 from ectlab.tasks.suites import get_task
 

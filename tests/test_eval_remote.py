@@ -186,7 +186,7 @@ def _stop(proc):
 
 
 def test_served_oracle_and_replay_give_the_in_process_records(episode_files, tmp_path):
-    from ectlab.demos import generate_demos
+    from ectlab.data.demos import generate_demos
     eps = [e for p in episode_files for e in load_episodes(p)]
     demo = tmp_path / "goal_01.hdf5"
     generate_demos(out_path=str(demo), suite="goal", task="goal_01", n_demos=2, max_attempts=6, seed=0,

@@ -3,7 +3,7 @@ open-loop replay that ignores observations and succeeds in distribution."""
 import numpy as np
 import pytest
 
-from ectlab.demos import generate_demos
+from ectlab.data.demos import generate_demos
 from ectlab.eval.cells import make_episodes
 from ectlab.eval.replay import BankDemo, NearestDemoReplay, layout_distance, load_demo_bank, scene_layout
 from ectlab.eval.rollout import RolloutConfig, evaluate

@@ -7,7 +7,7 @@ from ectlab.eval.cells import make_episodes
 from ectlab.eval.oracle import parse_instruction
 from ectlab.eval.rollout import (RECORD_FIELDS, CheckpointError, RolloutConfig, evaluate, evaluate_checkpoint,
                                  load_policy_checked, read_records, save_filmstrips, write_records)
-from ectlab.expert import run_expert
+from ectlab.data.expert import run_expert
 
 MODEL = {"arch": "scripted", "method": "none", "scale": 1, "seed": 0}
 

@@ -12,11 +12,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from ectlab.counterparts import build_counterparts, merge_pair_indices
-from ectlab.demos import DemoFileError, generate_demos
+from ectlab.data.counterparts import build_counterparts, merge_pair_indices
+from ectlab.data.demos import DemoFileError, generate_demos
 from ectlab.export import lerobot as lr
 from ectlab.training.synthetic import write_mirrored_counterparts, write_synthetic_demos
-from ectlab.transforms import Transform
+from ectlab.data.transforms import Transform
 
 TASKS = [("object", "object_00"), ("spatial", "spatial_00")]
 FPS = 20

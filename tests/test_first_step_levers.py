@@ -320,7 +320,7 @@ def test_lever_switches_validate():
 
 # ----------------------------------------------------------------------------- separability of constructions
 def test_separability_tells_a_visible_mirror_from_an_invisible_one():
-    from ectlab.separability import frame_features, separability_rows
+    from ectlab.data.separability import frame_features, separability_rows
     rng = np.random.default_rng(0)
     frames, rows = {}, []
     for i in range(10):

@@ -25,7 +25,7 @@ def test_first_expert_demo_of_spatial_00(tmp_path):
     """The demos job for spatial/spatial_00 at the master seed 0 with the smoke config's
     demo settings (images at 16 px: the resolution changes no action): its first demo's
     length, first actions, one mid-episode action and final end-effector position."""
-    from ectlab.demos import generate_demos
+    from ectlab.data.demos import generate_demos
     p = tmp_path / "spatial_00.hdf5"
     res = generate_demos(out_path=str(p), suite="spatial", task="spatial_00", n_demos=1, max_attempts=3,
                          seed=derive_seed(0, "spatial", "spatial_00"), layout_noise=0.02, waypoint_noise=0.005,

@@ -74,7 +74,7 @@ def test_attribute_decoding(tmp_path):
 
 
 def test_old_import_paths_are_the_io_layer():
-    from ectlab import demos
+    from ectlab.data import demos
     from ectlab.eval import cells, replay
     from ectlab.training import dataset
     assert demos.open_demo_file is io.open_demo_file and demos.DemoFileError is io.DemoFileError

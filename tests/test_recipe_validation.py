@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 import torch
 
-from ectlab.expert import dart_perturb
+from ectlab.data.expert import dart_perturb
 from ectlab.policy import PolicyConfig, make_policy
 from ectlab.policy.layers import proprio_features, quat_to_rot6d
 from ectlab.training import TrainConfig, debug_config, train
@@ -129,7 +129,7 @@ def test_dart_perturbs_translation_only():
 
 
 def test_dart_demos_keep_expert_labels_and_succeed(tmp_path):
-    from ectlab.demos import generate_demos
+    from ectlab.data.demos import generate_demos
     kw = dict(suite="spatial", task="spatial_00", n_demos=1, max_attempts=3, seed=5, layout_noise=0.02,
               waypoint_noise=0.005, image_size=32, control_hz=20, physics_dt=0.002)
     clean = generate_demos(str(tmp_path / "clean.hdf5"), **kw)

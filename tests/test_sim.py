@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ectlab import expert
+from ectlab.data import expert
 from ectlab.sim import assets
 from ectlab.sim.env import POS_SCALE, ManipulationEnv
 from ectlab.sim.scene import PlacedFixture, PlacedObject, Scene

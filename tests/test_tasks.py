@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ectlab.expert import run_expert
+from ectlab.data.expert import run_expert
 from ectlab.sim.env import ManipulationEnv
 from ectlab.tasks import predicates
 from ectlab.tasks.spec import SpecError, TaskSpec, sample_scene

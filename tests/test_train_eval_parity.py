@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from ectlab.demos import generate_demos
+from ectlab.data.demos import generate_demos
 from ectlab.eval.rollout import FlowPolicyAdapter
 from ectlab.eval.rollout.lockstep import _stack
 from ectlab.io import load_scene

@@ -544,7 +544,7 @@ def test_non_finite_loss_stops_with_model_and_update(demo_dir, emb, tmp_path, mo
 def test_corrupt_inputs_are_named_by_path(demo_dir, emb, tmp_path):
     import shutil
 
-    from ectlab.demos import DemoFileError
+    from ectlab.data.demos import DemoFileError
     from ectlab.language import load_embeddings
     d = tmp_path / "demos"
     shutil.copytree(demo_dir, d)

@@ -34,7 +34,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..demos import IMAGE_KEYS, OBS_KEYS
+from ..data.demos import IMAGE_KEYS, OBS_KEYS
 from ..eval.cells import CELLS, PROTOCOLS, Episode, make_episodes
 from ..eval.rollout import EpisodeRunner, RolloutConfig
 from ..sim import robot
@@ -91,7 +91,7 @@ def robot_bounds() -> dict[str, tuple[np.ndarray, np.ndarray]]:
 
 
 def observation_space(image_size: int) -> spaces.Dict:
-    """The demo files' observation keys (``ectlab.demos.OBS_KEYS``) plus ``instruction``:
+    """The demo files' observation keys (``ectlab.data.demos.OBS_KEYS``) plus ``instruction``:
     ``agentview_rgb`` / ``eye_in_hand_rgb`` Box (S, S, 3) uint8; ``ee_pos`` (3,),
     ``ee_quat`` (4,), ``gripper_qpos`` (1,), ``joint_pos`` (6,) Box float32;
     ``instruction`` Text."""

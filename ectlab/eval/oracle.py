@@ -11,7 +11,7 @@ The oracle never reads the episode's structured goals to act. It
    both X and Y D" and "put X D1 and Y D2" give two goals;
 2. resolves every noun phrase against the ground-truth poses of the reset scene
    (:func:`ectlab.eval.instruction_grammar.resolve_np`, spatial relations included);
-3. runs :func:`ectlab.expert.run_expert` on those goals from the episode's initial state.
+3. runs :func:`ectlab.data.expert.run_expert` on those goals from the episode's initial state.
 
 It *scores* with the episode's goal predicates at the terminal state, so a misread
 instruction is a failure. Its success per suite and cell is the executability check of
@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from ..expert import run_expert
+from ..data.expert import run_expert
 from ..seeding import derive_seed
 from ..sim.env import ManipulationEnv
 from ..tasks.predicates import goal_status

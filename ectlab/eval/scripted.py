@@ -15,7 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..expert import run_expert
+from ..data.expert import run_expert
 from ..seeding import derive_seed
 from ..sim.env import ManipulationEnv
 from ..sim.scene import Scene

@@ -25,7 +25,7 @@ Frames.  ``observation.state`` (14,) float32 is ``obs/ee_pos`` (3, m), ``obs/ee_
 (4, w x y z), ``obs/gripper_qpos`` (1, finger opening in m) and ``obs/joint_pos`` (6,
 rad), as stored; ``action`` (7,) float32 is the file's ``actions`` (delta EEF position,
 delta rotation axis-angle, gripper; for counterparts the achieved translation, see
-:mod:`ectlab.counterparts`); ``timestamp`` = frame_index / fps (float32); ``frame_index``,
+:mod:`ectlab.data.counterparts`); ``timestamp`` = frame_index / fps (float32); ``frame_index``,
 ``episode_index``, ``index`` (the global frame) and ``task_index`` are int64.
 
 Videos.  ``obs/agentview_rgb`` becomes ``observation.images.agentview`` and
@@ -84,7 +84,7 @@ from typing import Sequence
 import h5py
 import numpy as np
 
-from ..demos import IMAGE_KEYS, OBS_KEYS
+from ..data.demos import IMAGE_KEYS, OBS_KEYS
 from ..io import DemoFileError, demo_names, open_demo_file, resolve_pair_path
 from ..io import as_str as _str
 from ..io.video import BITEXACT, DEFAULT_CRF, PIX_FMT, decode_rgb, encode_h264, run_ffmpeg
@@ -340,7 +340,7 @@ def _scan_files(paths: Sequence[str], kind: str) -> tuple[list[_Episode], dict[s
 
 def read_pair_links(pair_index: str | os.PathLike) -> dict[tuple[str, str], tuple[str, str, str]]:
     """(canonical counterpart file, counterpart demo) -> (canonical source file, source demo,
-    transform) for every row of a pair-index CSV (``ectlab.counterparts.PAIR_COLUMNS``)."""
+    transform) for every row of a pair-index CSV (``ectlab.data.counterparts.PAIR_COLUMNS``)."""
     import pandas as pd
     p = Path(pair_index)
     if not p.is_file():

@@ -1,6 +1,6 @@
-"""Reading demo and counterpart files (the layout is documented in :mod:`ectlab.demos`;
+"""Reading demo and counterpart files (the layout is documented in :mod:`ectlab.data.demos`;
 a counterpart file has the same layout plus ``source_file`` / ``transforms`` file attributes
-and ``source_demo`` / ``transform`` demo attributes, see :mod:`ectlab.counterparts`)."""
+and ``source_demo`` / ``transform`` demo attributes, see :mod:`ectlab.data.counterparts`)."""
 from __future__ import annotations
 
 import os

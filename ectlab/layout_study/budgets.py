@@ -42,7 +42,7 @@ instruction, i.e. same object, in a different layout, where that object sits at 
 mirrored slot) is the paper's "ECT data + ECT loss".  The CALVIN analog reads the
 multi-layout data as CALVIN's original data: its "Standard" is ``ect_data``, its
 "original data + ECT loss" is ``ect_data_ect_loss``, and its constructed rows add mirror
-counterparts (:func:`ectlab.counterparts.build_counterparts`) of the selected originals.
+counterparts (:func:`ectlab.data.counterparts.build_counterparts`) of the selected originals.
 """
 from __future__ import annotations
 
@@ -157,7 +157,7 @@ def write_selections(demo_files: Mapping[tuple[str, str], str], out_json: str, *
                      exclude: list[str] | None = None) -> dict:
     """Read the names of every demo file, compute :func:`budget_selections` and write
     ``{"budget", "seed", "excluded_layouts", "selections": {selection: {file path: [names]}}}``."""
-    from ..demos import demo_names, open_demo_file
+    from ..data.demos import demo_names, open_demo_file
     names = {}
     for key, path in demo_files.items():
         with open_demo_file(path) as f:

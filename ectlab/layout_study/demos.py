@@ -1,9 +1,9 @@
 """Expert demonstrations of the layout study: one HDF5 file per (task, layout).
 
-Files are in the layout of :mod:`ectlab.demos` (robomimic / LIBERO), so the training code
+Files are in the layout of :mod:`ectlab.data.demos` (robomimic / LIBERO), so the training code
 reads them unchanged; each file's attrs and every demo's attrs also carry ``layout_name``
 (one of :data:`~ectlab.layout_study.family.LAYOUT_NAMES`).  Every demo is a run of the
-scripted expert (:func:`ectlab.expert.run_expert`) in a scene drawn from the layout's own
+scripted expert (:func:`ectlab.data.expert.run_expert`) in a scene drawn from the layout's own
 spec (:func:`~ectlab.layout_study.family.layout_spec`): the mirrored layouts are
 demonstrated directly, not constructed.  Attempt ``a`` draws everything from
 ``np.random.default_rng([seed, a])``, so the same arguments give identical files.
@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-from ..demos import collect_demos
+from ..data.demos import collect_demos
 from ..seeding import derive_seed
 from .family import LAYOUT_NAMES, SUITE, layout_spec, task_object
 
@@ -28,7 +28,7 @@ def generate_layout_demos(out_path: str | os.PathLike, task: str, layout: str, n
                           seed: int, waypoint_noise: float, image_size: int, control_hz: float,
                           physics_dt: float) -> dict:
     """Run the expert in ``layout`` until ``n_demos`` successes (or ``max_attempts``) and write
-    the file atomically (:func:`ectlab.demos.collect_demos`); too few successes leave
+    the file atomically (:func:`ectlab.data.demos.collect_demos`); too few successes leave
     ``<out>.failed`` and raise RuntimeError."""
     if layout not in LAYOUT_NAMES:
         raise KeyError(f"unknown layout {layout!r}; known: {list(LAYOUT_NAMES)}")

@@ -20,7 +20,7 @@ The container is the basket fixture (the simulator's ``box`` is an object type, 
 ``"pick up the <object> and put it in the basket"``; paraphrase (the paper's):
 ``"pick the <object> and place it into the basket"``.
 
-Layouts: :data:`LAYOUTS` maps a name to the :class:`ectlab.transforms.Transform` that
+Layouts: :data:`LAYOUTS` maps a name to the :class:`ectlab.data.transforms.Transform` that
 makes it from the base arrangement (mirrors through the workspace centre (0, 0); no
 shift is needed: every mirrored layout passes the evaluation scenes' validity check
 :func:`ectlab.eval.cells.invalid_reason` at its nominal poses and at the corners of the
@@ -40,7 +40,7 @@ import numpy as np
 
 from ..sim.scene import Scene
 from ..tasks.spec import TaskSpec, sample_scene
-from ..transforms import Transform
+from ..data.transforms import Transform
 
 SUITE = "layout"
 BASKET = "basket"

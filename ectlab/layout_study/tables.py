@@ -178,7 +178,7 @@ def layout_figure(out_png: str, episodes_by_cell: Mapping[str, list] | None = No
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..figures import save_figure
+    from ..data.figures import save_figure
     from .family import LAYOUT_NAMES, nominal_positions, nominal_scene
     cells = [c for c in LAYOUT_CELLS if (episodes_by_cell or {}).get(c)]
     fig, axes = plt.subplots(2, max(4, len(cells)), figsize=(2.0 * max(4, len(cells)), 4.6), dpi=120)

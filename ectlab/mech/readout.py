@@ -392,7 +392,7 @@ def readout_figure(rows, outputs: Sequence[str]) -> None:
     import matplotlib.pyplot as plt
     import pandas as pd
 
-    from ..figures import save_figure
+    from ..data.figures import save_figure
     df = pd.DataFrame(rows)
     models = [] if not len(df) else list(dict.fromkeys(df.arch))
     n = max(1, len(models))

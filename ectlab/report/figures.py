@@ -1,5 +1,5 @@
 """The paper's result figures from the evaluation records (matplotlib Agg, PNG and PDF
-without timestamps, via :func:`ectlab.figures.save_figure`, which also draws the figures of
+without timestamps, via :func:`ectlab.data.figures.save_figure`, which also draws the figures of
 stages 1-3).
 
 * :func:`cell_success_figure` -- success per suite and cell, nuisance cells then
@@ -27,7 +27,7 @@ import pandas as pd
 
 from ..eval.cells import CELL_INFO, CELLS, COUNTERFACTUAL_CELLS, NUISANCE_CELLS
 from ..eval.labels import COARSE_LABELS
-from ..figures import save_figure
+from ..data.figures import save_figure
 from .formatting import ARCH_ORDER, CELL_LABEL, COARSE_LABEL_TEXT, METHOD_LABEL, SUITE_LABEL, SUITE_ORDER, in_order
 from .records import TABLE_COLUMNS, model_keys, prepare_records, read_labels, read_records
 from .registry import paper_figures

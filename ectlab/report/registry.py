@@ -82,15 +82,15 @@ def _paper_figure(name, builder, inputs, params) -> Artifact:
 
 _LIST = [
     # ---- stage 1: demonstrations
-    _table("demo_stats", 1, "demo_stats", "ectlab.demos:demo_stats_table"),
-    _figure("scenes", 1, "scenes_figure", "ectlab.figures:scenes_figure"),
+    _table("demo_stats", 1, "demo_stats", "ectlab.data.demos:demo_stats_table"),
+    _figure("scenes", 1, "scenes_figure", "ectlab.data.figures:scenes_figure"),
     # ---- stage 2: counterparts
-    _table("counterpart_yield", 2, "counterpart_yield", "ectlab.counterparts:yield_table"),
-    _table("counterpart_separability", 2, "counterpart_separability", "ectlab.separability:separability_table"),
-    _figure("conditional_support", 2, "conditional_support_figure", "ectlab.figures:conditional_support_figure"),
-    _figure("counterpart_filmstrip", 2, "counterpart_filmstrip", "ectlab.figures:counterpart_filmstrip"),
+    _table("counterpart_yield", 2, "counterpart_yield", "ectlab.data.counterparts:yield_table"),
+    _table("counterpart_separability", 2, "counterpart_separability", "ectlab.data.separability:separability_table"),
+    _figure("conditional_support", 2, "conditional_support_figure", "ectlab.data.figures:conditional_support_figure"),
+    _figure("counterpart_filmstrip", 2, "counterpart_filmstrip", "ectlab.data.figures:counterpart_filmstrip"),
     # ---- stage 3: training
-    _figure("training_curves", 3, "training_curves", "ectlab.figures:training_curves"),
+    _figure("training_curves", 3, "training_curves", "ectlab.data.figures:training_curves"),
     _table("validation", 3, "validation_table", "ectlab.training.validation:validation_table"),
     _figure("validation_curves", 3, "validation_table", "ectlab.training.validation:validation_figure",
             file="validation"),

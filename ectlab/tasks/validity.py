@@ -4,7 +4,7 @@ scene is invalid (:func:`invalid_reason`), and moving items (:func:`with_pos`).
 
 The check every evaluation scene passes (the perturbation cells, :mod:`ectlab.eval.cells`,
 which re-exports these names) and every counterpart's transformed scene
-(:func:`ectlab.counterparts.scene_invalid_reason`).  It lives with the task specs rather
+(:func:`ectlab.data.counterparts.scene_invalid_reason`).  It lives with the task specs rather
 than in :mod:`ectlab.eval` so that the counterpart stage does not import the evaluation
 package: its code digest (:mod:`ectlab.code_digest`), and with it every model trained on
 counterparts, does not change with the evaluation code."""

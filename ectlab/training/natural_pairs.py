@@ -45,7 +45,7 @@ last to last, and the map is monotone.  The index records both lengths and
 ``time_warp = "linear"``; the sampler checks the lengths against the loaded demos (a
 stale index is an error) and accepts only the linear warp.
 
-**Columns.**  The constructed pair index's (:data:`ectlab.counterparts.PAIR_COLUMNS`,
+**Columns.**  The constructed pair index's (:data:`ectlab.data.counterparts.PAIR_COLUMNS`,
 ``transform = "natural"``) plus ``source_length``, ``counterpart_length`` (timesteps),
 ``displacement`` (m, the max goal-entity offset, rounded to 1e-6) and ``time_warp``
 (:data:`NATURAL_PAIR_COLUMNS`).  File paths are written as given.

@@ -450,7 +450,7 @@ def validation_figure(paths: Sequence[str], out_png: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from ..figures import save_figure
+    from ..data.figures import save_figure
     colors = {"standard": "tab:blue", "ect_data": "tab:orange", "ect_loss": "tab:green",
               "original_ect_loss": "tab:purple"}
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), dpi=100)

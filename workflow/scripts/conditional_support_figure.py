@@ -4,7 +4,7 @@ from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.counterparts import load_summaries  # noqa: E402
-from ectlab.figures import conditional_support_figure  # noqa: E402
+from ectlab.data.counterparts import load_summaries  # noqa: E402
+from ectlab.data.figures import conditional_support_figure  # noqa: E402
 
 conditional_support_figure(load_summaries(list(snakemake.input)), snakemake.output[0])

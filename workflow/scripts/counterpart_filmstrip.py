@@ -4,6 +4,6 @@ from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.figures import counterpart_filmstrip  # noqa: E402
+from ectlab.data.figures import counterpart_filmstrip  # noqa: E402
 
 counterpart_filmstrip(list(zip(snakemake.input.demos, snakemake.input.counterparts)), snakemake.output[0])

@@ -5,7 +5,7 @@ from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.separability import separability_table  # noqa: E402
+from ectlab.data.separability import separability_table  # noqa: E402
 from ectlab.tables import write_frame  # noqa: E402
 
 write_frame(separability_table(snakemake.input[0], alpha=snakemake.params.alpha), **snakemake.output)

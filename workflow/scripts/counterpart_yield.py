@@ -4,7 +4,7 @@ from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.counterparts import load_summaries, yield_table  # noqa: E402
+from ectlab.data.counterparts import load_summaries, yield_table  # noqa: E402
 from ectlab.tables import write_frame  # noqa: E402
 
 write_frame(yield_table(load_summaries(list(snakemake.input))), **snakemake.output)

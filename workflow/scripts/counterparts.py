@@ -1,12 +1,12 @@
 """Snakemake script for rule `counterparts` (and `layout_counterparts`): forwards params to
-ectlab.counterparts."""
+ectlab.data.counterparts."""
 
 from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.counterparts import build_counterparts  # noqa: E402
-from ectlab.transforms import Transform  # noqa: E402
+from ectlab.data.counterparts import build_counterparts  # noqa: E402
+from ectlab.data.transforms import Transform  # noqa: E402
 
 p = snakemake.params
 print(build_counterparts(

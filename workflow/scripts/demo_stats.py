@@ -4,7 +4,7 @@ from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.demos import demo_stats_table  # noqa: E402
+from ectlab.data.demos import demo_stats_table  # noqa: E402
 from ectlab.tables import write_frame  # noqa: E402
 
 write_frame(demo_stats_table(list(snakemake.input)), **snakemake.output)

@@ -1,13 +1,13 @@
-"""Snakemake script for rule `demos`: forwards params to ectlab.demos.generate_demos.
+"""Snakemake script for rule `demos`: forwards params to ectlab.data.demos.generate_demos.
 
-Torch-free: nothing here (nor in ectlab.demos) needs to import torch.
+Torch-free: nothing here (nor in ectlab.data.demos) needs to import torch.
 """
 
 from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.demos import generate_demos  # noqa: E402
+from ectlab.data.demos import generate_demos  # noqa: E402
 
 p = snakemake.params
 stats = generate_demos(

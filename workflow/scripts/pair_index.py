@@ -5,7 +5,7 @@ from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.counterparts import merge_pair_indices  # noqa: E402
+from ectlab.data.counterparts import merge_pair_indices  # noqa: E402
 
 df = merge_pair_indices(list(snakemake.input))
 df.to_csv(snakemake.output[0], index=False)

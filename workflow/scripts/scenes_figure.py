@@ -4,6 +4,6 @@ from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.figures import scenes_figure  # noqa: E402
+from ectlab.data.figures import scenes_figure  # noqa: E402
 
 scenes_figure(list(snakemake.input), snakemake.output[0])

@@ -4,6 +4,6 @@ from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.figures import training_curves  # noqa: E402
+from ectlab.data.figures import training_curves  # noqa: E402
 
 training_curves(list(snakemake.input), snakemake.output[0])

@@ -46,7 +46,7 @@ def suite_horizons(demo_files: dict[str, Sequence[str | os.PathLike]], margin_fr
     counterfactual cells, which can exceed every source demonstration).
 
     ``demo_files``: {suite: [demo HDF5 paths]}; a missing or corrupt file raises
-    :class:`ectlab.demos.DemoFileError` naming it.
+    :class:`ectlab.data.demos.DemoFileError` naming it.
     """
     from ...io import demo_names, open_demo_file
     out = {}

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .io import demo_names, load_scene, open_demo_file
-from .sim.env import ManipulationEnv
-from .sim.scene import AGENT_CAMERA, WRIST_CAMERA
+from ..io import demo_names, load_scene, open_demo_file
+from ..sim.env import ManipulationEnv
+from ..sim.scene import AGENT_CAMERA, WRIST_CAMERA
 
 FIG_RES = 160     # px, re-render resolution for figures (stored obs are the policy's size)
 

@@ -14,7 +14,7 @@ File layout (one file per task)::
         states   (T, S) f64              full MuJoCo integration state at obs[t]
         rewards  (T,) f32                1 on the last step (the episode succeeded)
         dones    (T,) u1                 1 on the last step
-        path/waypoints (K, 12) f64       the planned EEF path (see ectlab.expert.WAYPOINT_FIELDS)
+        path/waypoints (K, 12) f64       the planned EEF path (see ectlab.data.expert.WAYPOINT_FIELDS)
 
 Setting ``states[t]`` on an env built from ``scene`` and rendering reproduces
 ``obs/*[t]`` exactly (tested).
@@ -29,16 +29,16 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from . import __version__
+from .. import __version__
 from .expert import WAYPOINT_FIELDS, run_expert
-from .io import DemoFileError, as_str, demo_names, load_scene, open_demo_file  # noqa: F401 (re-exported)
-from .io.atomic import partial_path
-from .progress import Progress
-from .sim import env as env_mod
-from .sim.env import ManipulationEnv
-from .sim.scene import Scene
-from .tasks.spec import sample_scene, scene_to_dict
-from .tasks.suites import get_task
+from ..io import DemoFileError, as_str, demo_names, load_scene, open_demo_file  # noqa: F401 (re-exported)
+from ..io.atomic import partial_path
+from ..progress import Progress
+from ..sim import env as env_mod
+from ..sim.env import ManipulationEnv
+from ..sim.scene import Scene
+from ..tasks.spec import sample_scene, scene_to_dict
+from ..tasks.suites import get_task
 
 FORMAT_VERSION = 1
 OBS_KEYS = ("agentview_rgb", "eye_in_hand_rgb", "ee_pos", "ee_quat", "gripper_qpos", "joint_pos")
@@ -186,7 +186,7 @@ def generate_demos(out_path: str, suite: str, task: str, n_demos: int, max_attem
     Attempt ``a`` draws everything (layout, waypoint noise) from
     ``np.random.default_rng([seed, a])``, so the same arguments give identical files.
     The file is written to a temporary name and renamed when complete.
-    ``action_noise > 0`` collects DART demos (:func:`ectlab.expert.dart_perturb`): the
+    ``action_noise > 0`` collects DART demos (:func:`ectlab.data.expert.dart_perturb`): the
     executed action is perturbed, the stored action is the expert's correction.
     """
     spec = get_task(suite, task).with_noise(layout_noise)

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .sim import assets
-from .sim.env import POS_SCALE, ROT_SCALE, ManipulationEnv, mat_to_quat, quat_to_mat, rotation_error
+from ..sim import assets
+from ..sim.env import POS_SCALE, ROT_SCALE, ManipulationEnv, mat_to_quat, quat_to_mat, rotation_error
 
 CARRY_Z = 0.27          # m, TCP height while carrying
 APPROACH_DZ = 0.09      # m, pre-grasp height above the grasp point
@@ -275,7 +275,7 @@ def _place_segment(goal: tuple, goals):
         if ftype == "cabinet" and kind == "on":
             return plan_place(env, obj, env.body_pos(fixture)[:2], assets.CABINET_TOP, rng, noise)
         if ftype == "cabinet" and kind == "in":
-            from .tasks.predicates import drawer_interior_world
+            from ..tasks.predicates import drawer_interior_world
             c, _ = drawer_interior_world(env, fixture)
             # the part of the drawer in front of the carcass
             r = env.body_mat(fixture)
@@ -297,7 +297,7 @@ def stage_segments(goal: tuple, goals=()) -> list:
     if kind == "open":
         return [lambda env, rng, noise, done: plan_open_drawer(env, goal[1], rng, noise)]
     if kind == "at":
-        from .tasks.spec import REGIONS
+        from ..tasks.spec import REGIONS
         # closed loop: a second push corrects the first if it left the object off target
         push = lambda env, rng, noise, done: plan_push(env, goal[1], REGIONS[goal[2]][0], rng, noise)  # noqa: E731
         return [push, push]
@@ -331,7 +331,7 @@ def run_expert(env: ManipulationEnv, goals, rng: np.random.Generator, noise: flo
     :func:`dart_perturb` of it instead (DART). Returns a dict with the executed
     waypoints (K, 12), the number of steps, and the terminal goal status.
     """
-    from .tasks.predicates import goal_status
+    from ..tasks.predicates import goal_status
     obs = env.observe()
     executed: list[Waypoint] = []
     steps = 0

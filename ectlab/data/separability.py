@@ -58,7 +58,7 @@ def cv_predict(x: np.ndarray, y: Sequence[str], groups: Sequence[int], folds: in
 
 
 def first_frame(file: str, demo: str) -> np.ndarray:
-    from .io import open_demo_file
+    from ..io import open_demo_file
     with open_demo_file(file) as f:
         return np.asarray(f["data"][demo]["obs"]["agentview_rgb"][0])
 
@@ -67,7 +67,7 @@ def separability_rows(pairs: pd.DataFrame, read=first_frame, alpha: float = 0.05
     """One row per (suite, transform) from a pair index (columns suite, task, source_file,
     source_demo, counterpart_file, counterpart_demo, transform); ``read(file, demo)`` gives
     a demo's t = 0 agent-view frame."""
-    from .stats import wilson
+    from ..stats import wilson
     hits: dict[tuple[str, str], list[bool]] = {}
     ratio: dict[tuple[str, str], list[float]] = {}
     for (suite, task), g in pairs.groupby(["suite", "task"], sort=True):
@@ -109,8 +109,8 @@ def separability_rows(pairs: pd.DataFrame, read=first_frame, alpha: float = 0.05
 def separability_table(pair_index: str, alpha: float = 0.05) -> pd.DataFrame:
     """:func:`separability_rows` of a pair-index CSV (paths as written, or relative to it)."""
     from pathlib import Path
-    from .training.samplers import read_pair_index
-    from .io.paths import resolve_pair_path
+    from ..training.samplers import read_pair_index
+    from ..io.paths import resolve_pair_path
     df = read_pair_index(pair_index)
     base = Path(pair_index).parent
     df = df.assign(source_file=[resolve_pair_path(p, base) for p in df["source_file"]],

@@ -27,8 +27,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .sim.env import mat_to_quat, quat_to_mat
-from .sim.scene import Scene
+from ..sim.env import mat_to_quat, quat_to_mat
+from ..sim.scene import Scene
 
 MIRRORS = (None, "x", "y", "xy")
 
@@ -93,7 +93,7 @@ class Transform:
         return Scene(fixtures, objects, scene.environment)
 
     def waypoints(self, wps: np.ndarray) -> np.ndarray:
-        """Map a (K, 12) waypoint array (ectlab.expert.WAYPOINT_FIELDS)."""
+        """Map a (K, 12) waypoint array (ectlab.data.expert.WAYPOINT_FIELDS)."""
         out = np.array(wps, dtype=float, copy=True)
         out[:, 0:3] = self.point(out[:, 0:3])
         for k in range(len(out)):

@@ -5,14 +5,14 @@ For each original demonstration (s, l, a) and each configured transform T:
 1. s' = M_s(s): the transformed scene (objects and fixtures mirrored / shifted, the robot
    base untouched), built as a fresh MuJoCo model;
 2. M_a(a): the demo's planned TCP waypoint path, transformed analytically;
-3. Replay_{s'}: the same tracking controller (:class:`ectlab.expert.PathFollower` on the
+3. Replay_{s'}: the same tracking controller (:class:`ectlab.data.expert.PathFollower` on the
    env's IK controller) executes the transformed path in s', rendering fresh observations;
 4. keep the replay only if the instruction's goal predicates hold at its terminal state.
 
 The stored counterpart action is what the arm did: ``actions[t, :3]`` is the *achieved*
 TCP displacement from step t to t+1 divided by ``POS_SCALE`` (clipped to [-1, 1]); the
 rotation and gripper channels are the executed commands. The command itself is kept as
-``commanded_actions``. The original branch stores the commanded action (ectlab.demos).
+``commanded_actions``. The original branch stores the commanded action (ectlab.data.demos).
 
 Outputs per task: an HDF5 file in the demo layout (each demo carries ``source_file``,
 ``source_demo``, ``transform`` and the unchanged instruction), a pair-index CSV (one row
@@ -31,14 +31,14 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .io.atomic import atomic_path
+from ..io.atomic import atomic_path
 from .demos import EpisodeRecorder, write_demo
-from .io import demo_names, load_scene, open_demo_file
+from ..io import demo_names, load_scene, open_demo_file
 from .expert import replay_path
-from .progress import Progress
-from .sim.env import POS_SCALE, ManipulationEnv
-from .tasks.predicates import goal_status
-from .tasks.spec import WORKSPACE_X, WORKSPACE_Y, scene_to_dict
+from ..progress import Progress
+from ..sim.env import POS_SCALE, ManipulationEnv
+from ..tasks.predicates import goal_status
+from ..tasks.spec import WORKSPACE_X, WORKSPACE_Y, scene_to_dict
 from .transforms import Transform
 
 PAIR_COLUMNS = ("suite", "task", "instruction", "source_file", "source_demo",
@@ -60,7 +60,7 @@ def scene_invalid_reason(scene, goals=()) -> str | None:
     fixtures on the table, no overlaps, a cabinet that can be opened, a clear drawer
     path, pushes the arm can reach), except that objects may lie up to
     ``WORKSPACE_MARGIN`` beyond the workspace (shifted families need the room)."""
-    from .tasks.validity import invalid_reason
+    from ..tasks.validity import invalid_reason
     if not in_workspace(scene):
         return "transformed scene leaves the workspace"
     reason = invalid_reason(scene, goals)
