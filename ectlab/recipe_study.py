@@ -206,7 +206,7 @@ def run_one(recipe: str, method: str = "standard", arch: str = "prefix", seed: i
     import torch
     from .eval.cells import load_episodes
     from .eval.rollout import FlowPolicyAdapter, RolloutConfig, evaluate
-    from .language import load_embeddings
+    from .language.embeddings import load_embeddings
     from .training.pipeline import grid_train_config
     from .training.checkpoint import load_policy
     from .training.train import train
@@ -250,7 +250,7 @@ def revalidate(out: str = "results/recipe_study", missing_only: bool = True) -> 
     (``branch_acc_t0``: those validated before they existed).  Returns the number of runs
     updated."""
     import torch
-    from .language import load_embeddings
+    from .language.embeddings import load_embeddings
     from .training.config import TrainConfig
     from .training.checkpoint import load_policy
     from .training.validation import build_validation_set, validate
@@ -281,7 +281,7 @@ def eval_id(policy_path, cfg: dict, suites: Sequence[str] | None = None, n_exec:
     import torch
     from .eval.cells import load_episodes
     from .eval.rollout import FlowPolicyAdapter, RolloutConfig, evaluate
-    from .language import load_embeddings
+    from .language.embeddings import load_embeddings
     from .training.checkpoint import load_policy
     ev = cfg["eval"]
     torch.set_num_threads(1)

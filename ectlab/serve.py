@@ -229,7 +229,7 @@ def load_served_policy(*, checkpoint: str | None = None, policy: str | None = No
         raise ValueError("give exactly one of checkpoint and policy")
     if checkpoint is not None:
         from .eval.policy_adapter import FlowPolicyAdapter, load_policy_checked
-        from .language import load_embeddings
+        from .language.embeddings import load_embeddings
         from .training.checkpoint import load_policy
         table: dict | None = None
         for p in embeddings:

@@ -135,8 +135,8 @@ def test_a_new_lazy_import_is_caught_and_explained(tmp_path, capsys):
     lazy hop."""
     root = tmp_path / "ectlab"
     shutil.copytree(ROOT, root, ignore=shutil.ignore_patterns("__pycache__"))
-    f = root / "embedding_texts.py"
-    f.write_text(f.read_text() + "\n\ndef _late():\n    from .eval.labels import label_records\n"
+    f = root / "language" / "texts.py"
+    f.write_text(f.read_text() + "\n\ndef _late():\n    from ..eval.labels import label_records\n"
                  "    return label_records\n")
     s = SCRIPTS / "embed_instructions.py"
     mods = names(s, root)
@@ -144,7 +144,7 @@ def test_a_new_lazy_import_is_caught_and_explained(tmp_path, capsys):
     why = closure_reasons(s, root)[root / "eval" / "labels.py"]
     assert why.importer == f and why.lazy and why.name.startswith("ectlab.eval.labels")
     line = next(ln for ln in explain(s, root).splitlines() if ln.startswith("ectlab.eval.labels "))
-    assert "ectlab.embedding_texts:" in line and "(lazy)" in line and line.endswith("> ectlab.eval.labels")
+    assert "ectlab.language.texts:" in line and "(lazy)" in line and line.endswith("> ectlab.eval.labels")
     # the command line, on the installed package: a rule name, a script name or a path
     for target in ("embed_instructions", "embed_instructions.py", str(s)):
         assert main(["--explain", target, "--workflow", str(REPO / "workflow")]) == 0
@@ -152,7 +152,7 @@ def test_a_new_lazy_import_is_caught_and_explained(tmp_path, capsys):
         head, *rows = out.splitlines()
         assert f"{len(module_closure(s))} ectlab modules" in head and "embed_instructions" in head
         assert len(rows) == len(module_closure(s))
-        assert any(r.startswith("ectlab.io.episodes ") and "ectlab.embedding_texts:" in r for r in rows)
+        assert any(r.startswith("ectlab.io.episodes ") and "ectlab.language.texts:" in r for r in rows)
     assert main(["--module", "ectlab.eval.labels", "--workflow", str(REPO / "workflow")]) == 0
     out = capsys.readouterr().out
     assert "  labels\n" in out and "  train\n" not in out and "  embed_instructions\n" not in out

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ectlab.language import EMBED_DIM, embed_texts, load_embeddings, model_path, save_embeddings
+from ectlab.language.embeddings import EMBED_DIM, embed_texts, load_embeddings, model_path, save_embeddings
 
 
 def test_model_is_bundled():

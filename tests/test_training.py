@@ -545,7 +545,7 @@ def test_corrupt_inputs_are_named_by_path(demo_dir, emb, tmp_path):
     import shutil
 
     from ectlab.data.demos import DemoFileError
-    from ectlab.language import load_embeddings
+    from ectlab.language.embeddings import load_embeddings
     d = tmp_path / "demos"
     shutil.copytree(demo_dir, d)
     bad = files(d)[1]

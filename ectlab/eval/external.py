@@ -154,7 +154,7 @@ class ReplayPolicy:
 
     def __init__(self, demo_files: Sequence[str], embeddings: str | Sequence[str], subsets: str | None = None,
                  scale: int = 100, n_exec: int = 8):
-        from ..language import load_embeddings
+        from ..language.embeddings import load_embeddings
         from .replay import load_demo_bank
         names = None
         if subsets:

@@ -37,7 +37,7 @@ def oracle_table(rows):
 
 
 def _embedding_table(paths) -> dict:
-    from ..language import load_embeddings
+    from ..language.embeddings import load_embeddings
     table: dict = {}
     for p in [paths] if isinstance(paths, (str, Path)) else list(paths):
         table.update(load_embeddings(p))
@@ -89,7 +89,7 @@ def model_filmstrips(*, policy_path: str, episode_files, embeddings: str, out_di
     the control rate, at least ``video_size`` px; :mod:`ectlab.eval.video`).
     Same rollout settings and noise as :func:`evaluate_model`, so a strip shows the rollout
     that the records score."""
-    from ..language import load_embeddings
+    from ..language.embeddings import load_embeddings
     from ..training.checkpoint import load_policy
     from .rollout import save_filmstrips
     policy = load_policy_checked(policy_path, lambda p: load_policy(p, use_ema=True))

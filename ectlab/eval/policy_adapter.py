@@ -44,7 +44,7 @@ class FlowPolicyAdapter:
                 raise KeyError(f"instruction(s) missing from the embeddings table: {missing!r} "
                                "(rerun the embed_instructions rule over these episodes)")
             if self.embed is None:
-                from ..language import embed_texts
+                from ..language.embeddings import embed_texts
                 self.embed = embed_texts
             for t, e in zip(missing, np.asarray(self.embed(missing), dtype=np.float32)):
                 self.cache[t] = e

@@ -116,7 +116,7 @@ def evaluate_replay(*, demo_files, subsets: str | None, episode_files, embedding
     """Run the replay reference on the stored episodes of one suite; write parquet records
     with ``MODEL_INFO`` as the model fields.  The bank is the ``scale``% training pool of
     ``subsets`` (all demos without it)."""
-    from ..language import load_embeddings
+    from ..language.embeddings import load_embeddings
     from .cells import load_episodes
     from .rollout import RolloutConfig, evaluate, write_records
     names = None

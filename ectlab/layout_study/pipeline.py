@@ -99,9 +99,9 @@ def pool_summary(policy_path: str | os.PathLike) -> dict:
 
 def layout_embeddings(episode_files: Sequence[str], out_path: str) -> list[str]:
     """Embed every training instruction of the family and every text the stored episodes
-    deliver (:func:`ectlab.language.save_embeddings`)."""
+    deliver (:func:`ectlab.language.embeddings.save_embeddings`)."""
     from ..io import delivered_texts
-    from ..language import save_embeddings
+    from ..language.embeddings import save_embeddings
     from .family import OBJECTS, instruction
     texts = sorted(set(delivered_texts(episode_files)) | {instruction(o) for o in OBJECTS})
     save_embeddings(out_path, texts)

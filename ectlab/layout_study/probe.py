@@ -100,7 +100,7 @@ def layout_probe(policy, dataset, layouts: Sequence[str], times: Sequence[int] =
 def probe_model(policy_path: str, selections: str, selection: str, embeddings: str,
                 times: Sequence[int] = PROBE_TIMES, seed: int = 0) -> pd.DataFrame:
     """:func:`layout_probe` of one trained model on one selection of a selections file."""
-    from ..language import load_embeddings
+    from ..language.embeddings import load_embeddings
     from ..training.dataset import DemoDataset
     from ..training.checkpoint import load_policy
     from .budgets import read_selection

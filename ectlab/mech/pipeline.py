@@ -57,7 +57,7 @@ def readout_job(*, policy_path: str, records_path: str, labels_path: str, episod
     the mixed-scene pool is every stored episode of the given files."""
     import pandas as pd
 
-    from ..language import load_embeddings
+    from ..language.embeddings import load_embeddings
     from .readout import ObservationCache, lang_lookup, readout_rows
     policy = _load_policy(policy_path)
     queries, episodes = load_queries(records_path=records_path, labels_path=labels_path,
@@ -81,7 +81,7 @@ def patching_job(*, policy_path: str, records_path: str, labels_path: str, episo
     """Single-call patching rows (:func:`ectlab.mech.patching.patch_rows`) of one diagnosis model."""
     import pandas as pd
 
-    from ..language import load_embeddings
+    from ..language.embeddings import load_embeddings
     from .patching import patch_rows
     from .readout import ObservationCache, lang_lookup
     policy = _load_policy(policy_path)
@@ -106,7 +106,7 @@ def injection_job(*, policy_path: str, episode_file: str, embeddings: str, recor
     rollout records and the per-(pair, rollout, condition) outcomes -> parquet."""
     from ..eval.cells import load_episodes
     from ..eval.rollout import RolloutConfig, write_records
-    from ..language import load_embeddings
+    from ..language.embeddings import load_embeddings
     from .injection import enumerate_pairs, pair_outcomes, run_injection
     pairs = enumerate_pairs(suite, list(tasks))
     if not pairs:

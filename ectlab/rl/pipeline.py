@@ -55,7 +55,7 @@ def rl_job(*, start_policy: str, embeddings, rl: dict, tasks: list, master_seed:
     one embeddings file or several (merged), holding every training instruction;
     ``reserved``: stored evaluation episode indices per task whose scenes RL avoids;
     ``outputs``: keys ``policy``, ``curve``, ``config`` (missing keys are not copied)."""
-    from ..language import load_embeddings
+    from ..language.embeddings import load_embeddings
     from .loop import run_ppo
     from .rollouts import SimCollector
     torch.set_num_threads(int(threads))

@@ -73,7 +73,7 @@ class DemoDataset:
             file, otherwise the demo group names (``demo_3``) to load.
         horizon: action-chunk length Hc.
         embeddings: {instruction text: (384,) vector}; must cover every instruction.  If
-            ``None``, ``embed_fn`` (default :func:`ectlab.language.embed_texts`) is called on
+            ``None``, ``embed_fn`` (default :func:`ectlab.language.embeddings.embed_texts`) is called on
             the unique instructions.
     """
 
@@ -179,7 +179,7 @@ class DemoDataset:
         instr_id = {s: i for i, s in enumerate(self.instructions)}
         if embeddings is None:
             if embed_fn is None:
-                from ..language import embed_texts as embed_fn
+                from ..language.embeddings import embed_texts as embed_fn
             table = np.asarray(embed_fn(list(self.instructions)), dtype=np.float32)
         else:
             missing = [s for s in self.instructions if s not in embeddings]

@@ -384,7 +384,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
     torch.manual_seed(cfg.seed)
 
     if embeddings is None and cfg.embeddings:
-        from ..language import load_embeddings
+        from ..language.embeddings import load_embeddings
         embeddings = load_embeddings(cfg.embeddings)
     if data is None:
         data = build_training_data(cfg, embeddings=embeddings, embed_fn=embed_fn)

@@ -4,8 +4,8 @@ from ectlab.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
 
-from ectlab.embedding_texts import all_instructions  # noqa: E402
-from ectlab.language import save_embeddings  # noqa: E402
+from ectlab.language.texts import all_instructions  # noqa: E402
+from ectlab.language.embeddings import save_embeddings  # noqa: E402
 
 p = snakemake.params
 texts = all_instructions(p.suites, p.tasks_per_suite, list(snakemake.input))

@@ -6,8 +6,8 @@ rule's code digest, and with it every model trained on the embeddings, does not 
 with the evaluation code."""
 from __future__ import annotations
 
-from .io import delivered_texts
-from .tasks.suites import load_suite
+from ..io import delivered_texts
+from ..tasks.suites import load_suite
 
 
 def configured_training_instructions(suites, tasks_per_suite) -> list[str]:
