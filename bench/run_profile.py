@@ -8,7 +8,7 @@ job, whichever invocation ran it) and one or more run logs (default: the newest
 slots / cores and benchmarked CPU / cores per time bin, the same between the first training
 start and the last training end, and the longest chain of dependent jobs by wall time
 (dependencies from the log's ``input:``/``output:`` lines).  The parsing is
-:mod:`ectlab.run_profile`.
+:mod:`ectlab.run.profile`.
 
 Usage:  python bench/run_profile.py [--root DIR] [--log FILE ...|--all-logs]
         [--bin-min 5] [--cores N]
@@ -22,7 +22,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from ectlab.run_profile import latest_log, profile_report  # noqa: E402
+from ectlab.run.profile import latest_log, profile_report  # noqa: E402
 
 
 def main(argv=None):

@@ -1,11 +1,11 @@
 """Code-aware reruns: the module closure of a rule script and its digest; the heavy stages'
-closures hold no evaluation, report or mech module; ``python -m ectlab.code_digest``."""
+closures hold no evaluation, report or mech module; ``python -m ectlab.run.code_digest``."""
 import shutil
 from pathlib import Path
 
 import pytest
 
-from ectlab.code_digest import (ROOT, _module_name, closure_reasons, explain, main, module_closure, module_rules,
+from ectlab.run.code_digest import (ROOT, _module_name, closure_reasons, explain, main, module_closure, module_rules,
                                 rule_scripts, script_digest)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -75,7 +75,7 @@ def test_every_rule_script_is_parsed_and_digests_its_own_script():
     assert [r for r in rules if r.code != r.script] == []
     assert {"demos", "counterparts", "embed_instructions", "train", "evaluate", "labels"} <= {r.name for r in rules}
     for s in SCRIPTS.glob("*.py"):
-        assert "ectlab.job" in names(s), s.name
+        assert "ectlab.run.job" in names(s), s.name
 
 
 @pytest.mark.parametrize("script", HEAVY)

@@ -175,7 +175,7 @@ def _kill_during(cwd: Path, rule: str, delay: float = 1.5, hold: str | None = No
     """Start ``snakemake -j2 all`` on the smoke config and SIGKILL the whole process group
     (Snakemake and every job) while a job of ``rule`` runs.  Without ``hold``: ``delay``
     seconds after Snakemake launches the job.  With ``hold`` (``<rule>:<point>`` of
-    :func:`ectlab.job.fault_hold`, set in ``ECTLAB_FAULT_HOLD`` for this run only): once the
+    :func:`ectlab.run.job.fault_hold`, set in ``ECTLAB_FAULT_HOLD`` for this run only): once the
     job's log says it holds there and ``ready(job)`` (if given) is true, e.g. its checkpoint
     file exists.  Returns the log up to the kill and the killed job's block
     (:func:`_job_blocks`)."""

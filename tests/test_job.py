@@ -1,4 +1,4 @@
-"""ectlab.job: the rule-script prelude (run in a child process: it rewires fds 1 and 2)."""
+"""ectlab.run.job: the rule-script prelude (run in a child process: it rewires fds 1 and 2)."""
 
 import os
 import subprocess
@@ -18,7 +18,7 @@ def _run(tmp_path, body: str, threads: int = 3, env: dict | None = None):
     script.write_text(textwrap.dedent(f"""
         import types
         snakemake = types.SimpleNamespace(threads={threads}, log=[{str(log)!r}])
-        from ectlab.job import job
+        from ectlab.run.job import job
         smk = job(globals())
         assert smk is snakemake
     """) + textwrap.dedent(body))
@@ -76,7 +76,7 @@ def test_a_failure_names_itself_on_the_terminal_and_logs_the_traceback(tmp_path)
 
 
 def test_zero_threads_and_a_missing_snakemake_object_are_errors():
-    from ectlab.job import job
+    from ectlab.run.job import job
     with pytest.raises(RuntimeError, match="no `snakemake` object"):
         job({})
     with pytest.raises(ValueError, match="at least one thread"):

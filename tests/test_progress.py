@@ -4,7 +4,7 @@ import io
 
 import pytest
 
-from ectlab.progress import ENV_VAR, INTERVAL_VAR, Progress, enabled, plain_interval, progress
+from ectlab.run.progress import ENV_VAR, INTERVAL_VAR, Progress, enabled, plain_interval, progress
 
 
 class FakeTTY(io.StringIO):

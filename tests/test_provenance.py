@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from ectlab.provenance import (constraints_mismatch, environment_sha256, installed_packages, provenance,
+from ectlab.run.provenance import (constraints_mismatch, environment_sha256, installed_packages, provenance,
                                read_constraints, repo_constraints)
 
 

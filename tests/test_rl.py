@@ -291,7 +291,7 @@ def test_rl_config_block_is_validated():
 
 
 def test_rl_training_closure_holds_no_report_or_mech_module():
-    from ectlab.code_digest import _module_name, module_closure
+    from ectlab.run.code_digest import _module_name, module_closure
     mods = {_module_name(f) for f in module_closure(REPO / "workflow" / "scripts" / "rl_train.py")}
     assert {"ectlab.rl.loop", "ectlab.rl.rollouts", "ectlab.eval.rollout.lockstep", "ectlab.policy.prefix"} <= mods
     assert not [m for m in mods if m.startswith(("ectlab.report", "ectlab.mech", "ectlab.eval.labels",

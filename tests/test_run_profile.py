@@ -1,4 +1,4 @@
-"""ectlab.run_profile / bench/run_profile.py on a synthetic Snakemake log and benchmark
+"""ectlab.run.profile / bench/run_profile.py on a synthetic Snakemake log and benchmark
 files: stage sums, utilisation per time bin, the critical path, failed and unfinished jobs,
 and the benchmark-path -> rule table against the workflow's own `benchmark:` directives."""
 from __future__ import annotations
@@ -10,7 +10,7 @@ from datetime import datetime, timedelta
 
 import pytest
 
-from ectlab import run_profile as RP
+from ectlab.run import profile as RP
 
 T0 = datetime(2026, 12, 17, 6, 0, 0)
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

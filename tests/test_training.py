@@ -612,7 +612,7 @@ def test_kill9_after_a_checkpoint_resumes_from_it(demo_dir, emb, tmp_path, capsy
 
 
 def test_fault_hold_points_are_checked(monkeypatch):
-    from ectlab import job as J
+    from ectlab.run import job as J
     monkeypatch.setenv("ECTLAB_FAULT_HOLD", "evaluate:train_checkpoint")
     monkeypatch.setattr(J, "_RULE", "train")
     J.fault_hold("train_checkpoint", "not this rule's")          # returns: the hold is for rule evaluate only

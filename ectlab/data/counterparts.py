@@ -35,7 +35,7 @@ from ..io.atomic import atomic_path
 from .demos import EpisodeRecorder, write_demo
 from ..io import demo_names, load_scene, open_demo_file
 from .expert import replay_path
-from ..progress import Progress
+from ..run.progress import Progress
 from ..sim.env import POS_SCALE, ManipulationEnv
 from ..tasks.predicates import goal_status
 from ..tasks.spec import WORKSPACE_X, WORKSPACE_Y, scene_to_dict

@@ -33,7 +33,7 @@ from .. import __version__
 from .expert import WAYPOINT_FIELDS, run_expert
 from ..io import DemoFileError, as_str, demo_names, load_scene, open_demo_file  # noqa: F401 (re-exported)
 from ..io.atomic import partial_path
-from ..progress import Progress
+from ..run.progress import Progress
 from ..sim import env as env_mod
 from ..sim.env import ManipulationEnv
 from ..sim.scene import Scene

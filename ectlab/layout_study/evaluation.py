@@ -3,7 +3,7 @@ model on its cells' stored episodes (records) and the oracle on every stored epi
 
 Kept out of :mod:`ectlab.layout_study.pipeline` (training) because these entry points import
 :mod:`ectlab.eval.pipeline`, and every module a training script can import enters its code
-digest (:mod:`ectlab.code_digest`): an edit to the evaluation code must not retrain models.
+digest (:mod:`ectlab.run.code_digest`): an edit to the evaluation code must not retrain models.
 """
 from __future__ import annotations
 

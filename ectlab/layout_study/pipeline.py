@@ -2,7 +2,7 @@
 configurations -> trained models (see :mod:`ectlab.layout_study.budgets`); the evaluation
 side (rollouts to records, the oracle) is :mod:`ectlab.layout_study.evaluation`, kept apart
 so that no evaluation module enters the training rules' code digest
-(:mod:`ectlab.code_digest`).
+(:mod:`ectlab.run.code_digest`).
 
 All models of the study use the same number of updates and batch size (compute-matched);
 the rest of the recipe (learning rate, warm-up, EMA, action horizon, the shared

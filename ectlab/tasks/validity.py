@@ -6,7 +6,7 @@ The check every evaluation scene passes (the perturbation cells, :mod:`ectlab.ev
 which re-exports these names) and every counterpart's transformed scene
 (:func:`ectlab.data.counterparts.scene_invalid_reason`).  It lives with the task specs rather
 than in :mod:`ectlab.eval` so that the counterpart stage does not import the evaluation
-package: its code digest (:mod:`ectlab.code_digest`), and with it every model trained on
+package: its code digest (:mod:`ectlab.run.code_digest`), and with it every model trained on
 counterparts, does not change with the evaluation code."""
 from __future__ import annotations
 

@@ -52,9 +52,9 @@ import torch
 
 from ..io.atomic import atomic_write_json
 from ..io.paths import resolve_pair_path
-from ..job import fault_hold
+from ..run.job import fault_hold
 from ..policy import FlowMatchingPolicy, make_policy
-from ..progress import Progress
+from ..run.progress import Progress
 from ..seeding import derive_seed
 from .config import PAIRED_MODES, TrainConfig
 from .dataset import DemoDataset, batch_to, path_key
@@ -430,7 +430,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
         (out / LOG).unlink()
 
     _write_json(out / "config.json", cfg.to_dict())
-    from ..provenance import provenance, repo_constraints
+    from ..run.provenance import provenance, repo_constraints
     _write_json(out / "versions.json", {
         **provenance(repo_constraints()),
         "packages": package_versions(), "python": sys.version.split()[0], "platform": platform.platform(),

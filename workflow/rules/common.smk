@@ -1,10 +1,10 @@
 # Shared helpers for all rule files.  `config` has been validated and has its
 # defaults filled by the Snakefile before this file is included.
 
-from ectlab.code_digest import script_digest as _script_digest
+from ectlab.run.code_digest import script_digest as _script_digest
 from ectlab.config import n_tasks
 from ectlab.eval.cells.registry import CELLS
-from ectlab.provenance import environment_sha256 as _environment_sha256
+from ectlab.run.provenance import environment_sha256 as _environment_sha256
 from ectlab.seeding import derive_seed
 from ectlab.tasks.suites import task_names
 

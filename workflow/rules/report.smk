@@ -107,7 +107,7 @@ rule figures_all:
 
 rule provenance:
     """The lock the tables were made with: the installed environment's hash and whether it
-    meets constraints.txt (ectlab.provenance); reruns when the environment changes."""
+    meets constraints.txt (ectlab.run.provenance); reruns when the environment changes."""
     output:
         "results/tables/provenance.json",
     log:

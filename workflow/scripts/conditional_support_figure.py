@@ -1,8 +1,8 @@
 """Snakemake script for rule `conditional_support_figure`."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.data.counterparts import load_summaries  # noqa: E402
 from ectlab.data.figures import conditional_support_figure  # noqa: E402

@@ -1,8 +1,8 @@
 """Snakemake script for rule `counterpart_filmstrip`."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.data.figures import counterpart_filmstrip  # noqa: E402
 

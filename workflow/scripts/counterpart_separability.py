@@ -1,9 +1,9 @@
 """Snakemake script for rule `counterpart_separability`: can the t = 0 agent view tell each
 construction's branch from the original's? (CSV + Markdown)."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.data.separability import separability_table  # noqa: E402
 from ectlab.tables import write_frame  # noqa: E402

@@ -1,9 +1,9 @@
 """Snakemake script for rule `counterparts` (and `layout_counterparts`): forwards params to
 ectlab.data.counterparts."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.data.counterparts import build_counterparts  # noqa: E402
 from ectlab.data.transforms import Transform  # noqa: E402

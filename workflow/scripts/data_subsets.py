@@ -1,9 +1,9 @@
 """Snakemake script for rule `data_subsets` (and `mech_subsets`): nested per-task subsets of the
 original demos."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.training.subsets import write_subsets  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake script for rule `demo_stats`: per-task demo statistics as CSV + Markdown."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.data.demos import demo_stats_table  # noqa: E402
 from ectlab.tables import write_frame  # noqa: E402

@@ -3,9 +3,9 @@
 Torch-free: nothing here (nor in ectlab.data.demos) needs to import torch.
 """
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.data.demos import generate_demos  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake script for rule `embed_instructions` (and `embed_probe_instructions`, `mech_embeddings`)."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.language.texts import all_instructions  # noqa: E402
 from ectlab.language.embeddings import save_embeddings  # noqa: E402

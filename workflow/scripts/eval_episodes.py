@@ -1,8 +1,8 @@
 """Snakemake script for rule `eval_episodes` (and `mech_episodes`)."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.eval.cells import make_suite_cell, save_episodes  # noqa: E402
 

@@ -1,9 +1,9 @@
 """Snakemake script for rule `evaluate` (and `stress_eval`, `probe_eval`, `mech_evaluate`): one
 model on one suite's stored episodes."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.eval.pipeline import evaluate_model  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake script for rule `evaluate_external`: a configured policy on one suite's episodes."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.eval.external import evaluate_external  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake script for rule `evaluate_replay`: the nearest-demonstration replay reference."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.eval.replay import evaluate_replay  # noqa: E402
 

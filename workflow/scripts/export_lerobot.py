@@ -2,9 +2,9 @@
 
 from pathlib import Path
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.export.lerobot import export_lerobot  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake script for rule `filmstrips`: rollout filmstrips and videos of one model on one suite."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.eval.pipeline import model_filmstrips  # noqa: E402
 

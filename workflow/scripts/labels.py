@@ -1,8 +1,8 @@
 """Snakemake script for rule `labels` (and `mech_labels`)."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.eval.pipeline import label_model_suite  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake script for rule `layout_demos`: expert demos of one task in one layout."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.layout_study.demos import generate_layout_demos  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake script for rule `layout_episodes`: stored episodes of one layout-study cell."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.eval.cells import save_episodes  # noqa: E402
 from ectlab.layout_study.cells import make_layout_episodes  # noqa: E402

@@ -1,8 +1,8 @@
 """Snakemake script for rule `layout_evaluate`: one layout-study model on its cells."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.layout_study.evaluation import evaluate_layout_model  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake script for rule `layout_figure`: training layouts and cells, top-down."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.eval.cells import load_episodes  # noqa: E402
 from ectlab.layout_study.tables import layout_figure  # noqa: E402

@@ -1,8 +1,8 @@
 """Snakemake script for rule `layout_natural_pairs`: natural pairs among one selection."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.layout_study.pipeline import write_layout_natural_pairs  # noqa: E402
 

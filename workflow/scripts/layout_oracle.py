@@ -1,8 +1,8 @@
 """Snakemake script for rule `layout_oracle`: the oracle on every layout-study episode."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.layout_study.evaluation import oracle_summary  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake script for rule `layout_probe_table`: the offline layout probe of the study's models."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.layout_study.probe import write_probe_table  # noqa: E402
 

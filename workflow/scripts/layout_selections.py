@@ -1,8 +1,8 @@
 """Snakemake script for rule `layout_selections`: the fixed-budget demo selections."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.layout_study.budgets import write_selections  # noqa: E402
 

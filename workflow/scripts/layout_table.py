@@ -1,8 +1,8 @@
 """Snakemake script for rule `layout_table`: the beyond_libero table of the layout study."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.layout_study.tables import write_layout_table  # noqa: E402
 

@@ -1,9 +1,9 @@
 """Snakemake script for the generated rules `mech_readout` and `mech_patching` (mech.smk):
 one diagnosis model; the analysis is the rule's name."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.mech.pipeline import patching_job, readout_job  # noqa: E402
 

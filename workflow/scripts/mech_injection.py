@@ -1,8 +1,8 @@
 """Snakemake script for rule `mech_injection`: persistent injection, one diagnosis model."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.mech.pipeline import injection_job  # noqa: E402
 

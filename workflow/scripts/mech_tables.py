@@ -1,9 +1,9 @@
 """Snakemake script for rules `mech_readout_table`, `mech_patching_table`,
 `mech_injection_table` and `mech_readout_figure` (``params.what`` says which)."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.mech import pipeline as mp  # noqa: E402
 

@@ -1,9 +1,9 @@
 """Snakemake script for rule `mech_train`: one diagnosis model (Standard, 100% data, every
 task of the diagnosis suite; no counterparts, so no pair index)."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.training.pipeline import train_grid_job  # noqa: E402
 

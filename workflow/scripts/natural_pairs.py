@@ -1,8 +1,8 @@
 """Snakemake script for rule `natural_pairs`: the natural pair index of one scale's pool."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.training.natural_pairs import write_natural_pairs  # noqa: E402
 

@@ -1,9 +1,9 @@
 """Snakemake script for rule `oracle_check`: the oracle table and the broken-cell gate (a
-failing cell raises BrokenCellError, whose message ectlab.job prints to the terminal)."""
+failing cell raises BrokenCellError, whose message ectlab.run.job prints to the terminal)."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 import pandas as pd  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake script for rule `oracle_suite`."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 import pandas as pd  # noqa: E402
 

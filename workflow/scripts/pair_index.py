@@ -1,9 +1,9 @@
 """Snakemake script for rule `pair_index` (and `layout_constructed_pairs`): concatenate the
 per-task pair indices."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.data.counterparts import merge_pair_indices  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake script for the `paper_figure_*` rules: one paper figure (PNG + PDF)."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.report.figures import make_figure  # noqa: E402
 

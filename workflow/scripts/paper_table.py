@@ -1,8 +1,8 @@
 """Snakemake script for the `paper_table_*` rules: one paper table from the records / labels."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.report.tables import make_table  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake script for rule `paper_table_swap_coverage`."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.report.swap_coverage import make_swap_coverage  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake script for rule `probe_episodes`."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.eval.cells import save_episodes  # noqa: E402
 from ectlab.eval.probes import make_probe_suite  # noqa: E402

@@ -1,8 +1,8 @@
 """Snakemake script for rule `probe_table`."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.eval.probes import probe_label_table  # noqa: E402
 from ectlab.tables import write_frame  # noqa: E402

@@ -1,8 +1,8 @@
 """Snakemake script for rules `rl_table` and `rl_curves` (``params.what`` says which)."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.report import pirl  # noqa: E402
 

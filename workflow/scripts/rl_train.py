@@ -1,8 +1,8 @@
 """Snakemake script for rule `rl_train`: PPO post-training of one (arch, method, scale, seed) model."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.rl.pipeline import rl_job  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake script for rule `train`: one (arch, method, scale, seed) policy."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.training.pipeline import train_grid_job  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake script for rule `training_curves`."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.data.figures import training_curves  # noqa: E402
 

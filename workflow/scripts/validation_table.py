@@ -1,8 +1,8 @@
 """Snakemake script for rule `validation_table`."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
 from ectlab.tables import write_frame  # noqa: E402
 from ectlab.training.validation import validation_figure, validation_table  # noqa: E402

@@ -9,8 +9,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from ...job import fault_hold
-from ...progress import Progress
+from ...run.job import fault_hold
+from ...run.progress import Progress
 from ..cells import Episode
 from ..policy_adapter import load_policy_checked
 from .config import RolloutConfig
@@ -86,7 +86,7 @@ def evaluate(policy, episodes: Sequence[Episode], cfg: RolloutConfig | None = No
     ``_frames`` (see :func:`save_filmstrips`); ``video`` also captures the agentview frame of
     every control step of those episodes (``_video``, (S, S, 3) uint8 each, the initial
     state first). ``progress(done, total)`` is called as episodes finish; a report on
-    stderr (:mod:`ectlab.progress`) counts them too.
+    stderr (:mod:`ectlab.run.progress`) counts them too.
     """
     cfg = cfg or RolloutConfig()
     info = {k: None for k in MODEL_FIELDS}

@@ -2,7 +2,7 @@
 
 Usage -- the first statement of a rule script, before anything heavy is imported::
 
-    from ectlab.job import job
+    from ectlab.run.job import job
 
     snakemake = job(globals())          # the object Snakemake's `script:` injects
 
@@ -107,7 +107,7 @@ def job(namespace: Mapping[str, Any] | Any) -> Any:
     """
     if isinstance(namespace, Mapping):
         if "snakemake" not in namespace:
-            raise RuntimeError("ectlab.job.job(globals()): no `snakemake` object in the namespace; "
+            raise RuntimeError("ectlab.run.job.job(globals()): no `snakemake` object in the namespace; "
                                "run this script through a Snakemake `script:` rule")
         smk = namespace["snakemake"]
     else:

@@ -83,5 +83,5 @@ def provenance(constraints: str | Path | None = None) -> dict:
 
 def repo_constraints() -> Path | None:
     """``constraints.txt`` of the checkout this package is imported from, if any."""
-    p = Path(__file__).resolve().parents[1] / "constraints.txt"
+    p = Path(__file__).resolve().parents[2] / "constraints.txt"
     return p if p.is_file() else None

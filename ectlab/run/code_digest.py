@@ -10,8 +10,8 @@ unrelated module does not.
 
 Why a module is in a rule's closure::
 
-    python -m ectlab.code_digest --explain embed_instructions      # a rule, or a script name / path
-    python -m ectlab.code_digest --module ectlab.eval.labels        # the rules whose digest it enters
+    python -m ectlab.run.code_digest --explain embed_instructions      # a rule, or a script name / path
+    python -m ectlab.run.code_digest --module ectlab.eval.labels        # the rules whose digest it enters
 
 ``--explain`` prints the closure and, for every module, the chain of imports that brings it
 in (file and line of each import, and whether it sits inside a function).
@@ -27,7 +27,7 @@ from functools import lru_cache
 from pathlib import Path
 
 PACKAGE = "ectlab"
-ROOT = Path(__file__).resolve().parent          # .../ectlab
+ROOT = Path(__file__).resolve().parents[1]      # .../ectlab
 
 
 def _module_file(name: str, root: Path = ROOT) -> Path | None:
@@ -285,7 +285,7 @@ def module_rules(workflow: str | Path, root: Path = ROOT) -> dict[str, set[str]]
 
 def main(argv=None) -> int:
     import argparse
-    ap = argparse.ArgumentParser(prog="python -m ectlab.code_digest",
+    ap = argparse.ArgumentParser(prog="python -m ectlab.run.code_digest",
                                  description="The ectlab modules a rule script's code digest covers, and why.")
     g = ap.add_mutually_exclusive_group(required=True)
     g.add_argument("--explain", metavar="SCRIPT_OR_RULE",
