@@ -287,7 +287,7 @@ def fmt_pct(p) -> str:
     """Format a proportion as a percentage with one decimal: ``0.527 -> '52.7'``.
 
     Missing values (``None``, NaN, inf) give ``''`` -- like empty cells in
-    :func:`ectlab.tables.to_markdown`.  Negative zero is printed as ``'0.0'``.
+    :func:`ectlab.report.table_writers.to_markdown`.  Negative zero is printed as ``'0.0'``.
     """
     if _is_missing(p):
         return ""

@@ -49,8 +49,7 @@ def test_digest_changes_with_a_module_in_the_closure_only(tmp_path):
 HEAVY = ("demos.py", "counterparts.py", "embed_instructions.py", "train.py", "mech_train.py",
          "layout_demos.py", "layout_selections.py", "layout_natural_pairs.py", "layout_embeddings.py",
          "layout_train.py")
-FORBIDDEN = ("ectlab.eval", "ectlab.report", "ectlab.mech",
-             "ectlab.readme_results")
+FORBIDDEN = ("ectlab.eval", "ectlab.report", "ectlab.mech")      # the README tool is ectlab.report.readme_results
 #: {script: {module under FORBIDDEN: why the stage needs it}} -- written by hand, kept short.
 #: Empty: the one evaluation module a heavy stage used, the scene validity check the
 #: counterpart stage shares with the cells, lives in ectlab.tasks.validity, and the

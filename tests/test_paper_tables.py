@@ -20,7 +20,7 @@ from ectlab.report import tables as T
 from ectlab.config import validate_config
 from ectlab.seeding import derive_seed
 from ectlab.stats import hierarchical_bootstrap_diff
-from ectlab.tables import to_latex
+from ectlab.report.table_writers import to_latex
 
 TRAJ = [[0.0, 0.0, 0.2, 0.04], [0.05, 0.02, 0.15, 0.04], [0.1, 0.05, 0.1, 0.0]]
 

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from ectlab.readme_results import (BEGIN, END, FIGURE_DST, HEAD_BEGIN, HEAD_END, ResultsMissing, headline_of, main,
+from ectlab.report.readme_results import (BEGIN, END, FIGURE_DST, HEAD_BEGIN, HEAD_END, ResultsMissing, headline_of, main,
                                    marked_block, results_section, stage_seconds, update_readme)
 
 

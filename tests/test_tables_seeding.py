@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from ectlab.seeding import derive_seed
-from ectlab.tables import to_markdown
+from ectlab.report.table_writers import to_markdown
 
 
 def test_to_markdown_layout_and_formatting():

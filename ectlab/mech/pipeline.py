@@ -156,7 +156,7 @@ def injection_table_from(paths):
 
 def write_table(df, csv: str, md: str, tex: str | None = None, label: str | None = None) -> None:
     """CSV, Markdown (and LaTeX) of a table."""
-    from ..tables import to_latex, to_markdown
+    from ..report.table_writers import to_latex, to_markdown
     df.to_csv(csv, index=False)
     with open(md, "w", encoding="utf-8") as fh:
         fh.write(to_markdown(df, floatfmt=".4f"))

@@ -15,7 +15,7 @@ import pandas as pd
 from ..eval.cells import CELLS
 from ..eval.labels import COARSE_LABELS
 from ..stats import fmt_ci, fmt_pct
-from ..tables import to_latex, to_markdown
+from .table_writers import to_latex, to_markdown
 
 SUITE_ORDER = ("spatial", "object", "goal", "long")
 ARCH_ORDER = ("prefix", "cross", "replay")

@@ -8,7 +8,7 @@ snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 import pandas as pd  # noqa: E402
 
 from ectlab.eval.pipeline import check_oracle, oracle_table  # noqa: E402
-from ectlab.tables import write_frame  # noqa: E402
+from ectlab.report.table_writers import write_frame  # noqa: E402
 
 rows = pd.concat([pd.read_csv(p) for p in snakemake.input], ignore_index=True)
 check_oracle(write_frame(oracle_table(rows.to_dict("records")), **snakemake.output), snakemake.params.min_rate)

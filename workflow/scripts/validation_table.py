@@ -4,7 +4,7 @@ from ectlab.run.job import job
 
 snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
-from ectlab.tables import write_frame  # noqa: E402
+from ectlab.report.table_writers import write_frame  # noqa: E402
 from ectlab.training.validation import validation_figure, validation_table  # noqa: E402
 
 paths, out = list(snakemake.input), snakemake.output

@@ -1,4 +1,7 @@
-"""Small, dependency-free table writers (no ``tabulate``): Markdown and LaTeX (booktabs)."""
+"""Small, dependency-free table writers (no ``tabulate``): Markdown and LaTeX (booktabs).
+
+How a table is written, not what it holds: the paper tables are built in
+:mod:`ectlab.report.tables`."""
 
 from __future__ import annotations
 
