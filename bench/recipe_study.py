@@ -12,7 +12,7 @@ Needs the default run's data stages first:
 
 ``run`` trains two jobs at a time (one thread each, as the workflow does on 2 cores); a
 finished run (``result.json`` present) is skipped, an interrupted one resumes from its
-checkpoint.  Recipes: ``ectlab.recipe_study.RECIPES``.
+checkpoint.  Recipes: ``ectlab.studies.recipe.RECIPES``.
 """
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ from pathlib import Path
 
 
 def main(argv=None) -> int:
-    from ectlab.recipe_study import RECIPES, build_data, load_results, run_one, study_table
+    from ectlab.studies.recipe import RECIPES, build_data, load_results, run_one, study_table
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run")
@@ -67,12 +67,12 @@ def main(argv=None) -> int:
         print({k: res[k] for k in ("recipe", "method", "cpu_minutes_train", "id")})
         return 0
     if a.cmd == "revalidate":
-        from ectlab.recipe_study import revalidate
+        from ectlab.studies.recipe import revalidate
         print(revalidate(a.out), "runs revalidated")
         return 0
     if a.cmd == "n_exec":
         import json
-        from ectlab.recipe_study import eval_id, study_config
+        from ectlab.studies.recipe import eval_id, study_config
         cfg = study_config(None)
         for p in sorted(Path(a.out).glob("*/*/result.json")):
             res = json.loads(p.read_text())

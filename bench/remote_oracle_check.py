@@ -1,7 +1,7 @@
 """Issue 25's target "the loopback oracle through the wire equals the in-process oracle on
 every stored episode of the smoke config".
 
-Serves ``ectlab.eval.external:oracle_policy`` with ``python -m ectlab.serve`` (its own
+Serves ``ectlab.eval.external:oracle_policy`` with ``python -m ectlab.eval.serve`` (its own
 process, 127.0.0.1, any free port, ``--episodes`` every stored file), then per suite rolls
 the oracle out on the suite's stored episode files twice -- in-process
 (``factory``) and through a ``remote:`` entry (:func:`ectlab.eval.external.evaluate_external`
@@ -56,7 +56,7 @@ def merged_config(path: str) -> dict:
 
 def serve(files: list[str]):
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen([sys.executable, "-m", "ectlab.serve", "--policy", FACTORY, "--port", "0",
+    proc = subprocess.Popen([sys.executable, "-m", "ectlab.eval.serve", "--policy", FACTORY, "--port", "0",
                              "--episodes", *files], cwd=REPO, env=env, stderr=subprocess.PIPE,
                             stdout=subprocess.DEVNULL, text=True)
     lines: list[str] = []

@@ -1,4 +1,4 @@
-"""Remote-policy overhead on loopback: the wire (:mod:`ectlab.eval.remote` <-> :mod:`ectlab.serve`)
+"""Remote-policy overhead on loopback: the wire (:mod:`ectlab.eval.remote` <-> :mod:`ectlab.eval.serve`)
 against the same policy called in-process, and a bounded load test.
 
 Measured, all on 127.0.0.1 with the server in a thread of this process (``--subprocess``
@@ -106,7 +106,7 @@ def main(argv=None) -> int:
         if a.policy != "zero":
             ap.error("--subprocess serves the zero policy only")
         env = {**os.environ, "PYTHONPATH": str(REPO)}
-        proc = subprocess.Popen([sys.executable, "-m", "ectlab.serve", "--policy", "bench.remote_speed:ZeroPolicy",
+        proc = subprocess.Popen([sys.executable, "-m", "ectlab.eval.serve", "--policy", "bench.remote_speed:ZeroPolicy",
                                  "--port", "0"], cwd=REPO, env=env, stderr=subprocess.PIPE, text=True)
         for line in proc.stderr:
             m = re.search(r"on (ws://\S+?);", line)
@@ -115,7 +115,7 @@ def main(argv=None) -> int:
                 break
         threading.Thread(target=lambda: [None for _ in proc.stderr], daemon=True).start()
     else:
-        from ectlab.serve import PolicyServer
+        from ectlab.eval.serve import PolicyServer
         srv = PolicyServer(policy, port=0, logger=lambda s: None).start()
         url = srv.url
     res: dict = {"policy": a.policy, "image_size": a.image_size, "n_envs": a.n_envs, "steps": a.steps,

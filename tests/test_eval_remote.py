@@ -1,5 +1,5 @@
 """Remote policies over openpi's websocket protocol: the msgpack + numpy codec, the key map,
-``python -m ectlab.serve`` in a subprocess serving the oracle and the replay policy (records
+``python -m ectlab.eval.serve`` in a subprocess serving the oracle and the replay policy (records
 identical to the in-process ones), a tiny ectlab checkpoint through the wire, the metadata
 checks, the API key and the message-size bound, and every fault (error string, close
 mid-episode, timeout, wrong shape, non-finite) naming server, episode and step."""
@@ -23,7 +23,7 @@ from ectlab.eval import wire
 from ectlab.eval.cells import load_episodes, make_episodes, save_episodes
 from ectlab.eval.remote import RemotePolicy, RemotePolicyError
 from ectlab.eval.rollout import read_records
-from ectlab.serve import PolicyServer
+from ectlab.eval.serve import PolicyServer
 
 REPO = Path(__file__).resolve().parents[1]
 HORIZON = 130                  # the oracle solves both episodes within it (109 and 118 steps)
@@ -158,7 +158,7 @@ def test_config_entries_are_a_factory_or_a_remote():
 # ----------------------------------------------------------------------------- loopback, records identical
 def _serve_subprocess(args, env_extra=None):
     env = {**os.environ, "PYTHONPATH": str(REPO), **(env_extra or {})}
-    proc = subprocess.Popen([sys.executable, "-m", "ectlab.serve", "--port", "0", *args], cwd=REPO, env=env,
+    proc = subprocess.Popen([sys.executable, "-m", "ectlab.eval.serve", "--port", "0", *args], cwd=REPO, env=env,
                             stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
     lines = []
     deadline = time.monotonic() + 120
@@ -223,7 +223,7 @@ def test_served_oracle_and_replay_give_the_in_process_records(episode_files, tmp
 
 
 def test_the_command_line_reaches_a_server(episode_files, served, tmp_path, capsys):
-    from ectlab.serve import load_served_policy
+    from ectlab.eval.serve import load_served_policy
     srv = served(load_served_policy(policy="ectlab.eval.external:oracle_policy", episodes=episode_files[:1]))
     out = tmp_path / "cli.parquet"
     assert X.main(["--remote", srv.url, "--kwargs", '{"timeout": 30}', "--episodes", episode_files[0],
@@ -251,7 +251,7 @@ def tiny_checkpoint(tmp_path_factory):
 
 
 def test_a_served_checkpoint_matches_the_in_process_adapter(tiny_checkpoint, served):
-    from ectlab.serve import load_served_policy
+    from ectlab.eval.serve import load_served_policy
     ckpt, emb = tiny_checkpoint
     local = load_served_policy(checkpoint=ckpt, embeddings=[emb], seed=3)
     srv = served(load_served_policy(checkpoint=ckpt, embeddings=[emb], seed=3))
@@ -392,10 +392,10 @@ OPENPI_PYTHON = os.environ.get("ECTLAB_OPENPI_PYTHON")
 @pytest.mark.skipif(not OPENPI_PYTHON, reason="set ECTLAB_OPENPI_PYTHON to a Python with openpi-client installed")
 def test_openpis_own_client_gets_the_chunks_ectlab_computes(tiny_checkpoint, tmp_path):
     """openpi-client's WebsocketClientPolicy (its own venv, numpy < 2), unmodified, against
-    ``python -m ectlab.serve`` on a tiny checkpoint with an API key: the metadata arrives,
+    ``python -m ectlab.eval.serve`` on a tiny checkpoint with an API key: the metadata arrives,
     and every ``infer`` returns the chunk the in-process adapter computes for that
     observation (one row, no episode key: what openpi's LIBERO client sends)."""
-    from ectlab.serve import load_served_policy
+    from ectlab.eval.serve import load_served_policy
     ckpt, emb = tiny_checkpoint
     obs = batch_obs(4, seed=5)
     prompts = ["a", "b", "put the bowl on the plate", "c"]

@@ -351,7 +351,7 @@ def test_pair_transforms_keep_only_the_named_constructions(demo_dir, emb):
 
 
 def test_recipe_studies_never_score_swap_or_task():
-    from ectlab.recipe_study import eval_id
+    from ectlab.studies.recipe import eval_id
     for cell in ("swap", "task"):
         with pytest.raises(ValueError, match="never"):
             eval_id("unused.pt", {}, cell=cell)

@@ -269,7 +269,7 @@ def test_standard_models_are_validated_on_counterpart_families(data, tmp_path):
 
 def test_recipe_registry_and_study_table():
     from ectlab.config import validate_config
-    from ectlab.recipe_study import DATA_VARIANTS, RECIPES, study_table
+    from ectlab.studies.recipe import DATA_VARIANTS, RECIPES, study_table
     for name, r in RECIPES.items():             # every recipe is a valid config recipe
         pol = {k: list(v) if isinstance(v, tuple) else v for k, v in r["policy"].items()}
         validate_config({"training": {"recipe": {"policy": pol, "train": r["train"]}}})

@@ -13,7 +13,7 @@
   interface, and checkpoint loading with errors that name the path.
 * :mod:`.external` -- bring your own policy: factory specs and two reference policies;
   :mod:`.remote` -- a policy served elsewhere over openpi's websocket protocol
-  (:mod:`.wire`: msgpack + numpy, the key map; the server is :mod:`ectlab.serve`).
+  (:mod:`.wire`: msgpack + numpy, the key map; the server is :mod:`ectlab.eval.serve`).
 * :mod:`.video` -- rollout videos: agent-view frames of every control step as H.264 mp4.
 * :mod:`.labels` -- automatic (not human) behaviour labels: source completion,
   nearest-demonstration task, coarse label, and the swap-and-shift stress probe.

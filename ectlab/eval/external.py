@@ -208,7 +208,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="Run an importable policy on stored ectlab episodes.")
     src = ap.add_mutually_exclusive_group(required=True)
     src.add_argument("--policy", help="package.module:factory")
-    src.add_argument("--remote", help="ws://host:port of a policy server (openpi's protocol; ectlab.serve)")
+    src.add_argument("--remote", help="ws://host:port of a policy server (openpi's protocol; ectlab.eval.serve)")
     ap.add_argument("--kwargs", default="{}", help="JSON object of factory keyword arguments (or remote options: "
                                                    "timeout, api_key_env, requests, ...)")
     ap.add_argument("--keys", default=None, help="remote: JSON key map {server key: ectlab source}")

@@ -4,7 +4,7 @@ then one ``infer(obs)`` per observation.  A plain script for a separate environm
 (openpi-client pins numpy < 2, so it does not import ectlab)::
 
     python3 -m venv /work/openpi_venv && /work/openpi_venv/bin/pip install openpi-client==0.1.2 typing_extensions
-    python -m ectlab.serve --policy ectlab.eval.external:oracle_policy --episodes ... --port 8000 &
+    python -m ectlab.eval.serve --policy ectlab.eval.external:oracle_policy --episodes ... --port 8000 &
     /work/openpi_venv/bin/python -P ectlab/eval/openpi_client_check.py --port 8000 --n 3
 
 Observations carry the key names of ectlab's default key map (openpi's LIBERO names):

@@ -1,6 +1,6 @@
 """A policy served in another process or on another machine, over openpi's websocket
 protocol (:mod:`ectlab.eval.wire`): pi0 / pi0.5 under openpi's ``serve_policy.py``, a
-LeRobot policy behind a few-line server, or an ectlab model under ``python -m ectlab.serve``.
+LeRobot policy behind a few-line server, or an ectlab model under ``python -m ectlab.eval.serve``.
 
 :class:`RemotePolicy` has the external-policy interface (:mod:`ectlab.eval.external`), so it
 runs wherever an external policy does: config ``external_policies: [{name: pi0, remote:
@@ -10,7 +10,7 @@ server's keys (:class:`ectlab.eval.wire.KeyMap`; default openpi's LIBERO names),
 and takes the reply's ``actions`` (H, 7) as that env's chunk.
 
 Requests (``requests``): ``"batched"`` -- one message for the whole lockstep batch (an
-ectlab extension, used when the server's metadata offers it: ``python -m ectlab.serve``
+ectlab extension, used when the server's metadata offers it: ``python -m ectlab.eval.serve``
 does); ``"pipelined"`` -- one message per env, up to ``max_in_flight`` sent before the
 first reply is read (any openpi server; replies come back in order on one connection);
 ``"serial"`` -- one at a time; ``"auto"`` (default) -- batched if offered, else pipelined.
@@ -225,7 +225,7 @@ class RemotePolicy:
             rc = e.rcvd
             why = f"code {rc.code}" + (f", {rc.reason!r}" if rc.reason else "") if rc is not None else "no close frame"
             if rc is not None and rc.code == 1009:
-                why += "; the message is over the server's size limit (python -m ectlab.serve --max-size)"
+                why += "; the message is over the server's size limit (python -m ectlab.eval.serve --max-size)"
             raise self._fail(f"the server closed the connection mid-episode ({why})", where[min(cur, len(where) - 1)]) \
                 from None
         except OSError as e:

@@ -1,5 +1,5 @@
 """The wire format of remote policies (openpi's websocket protocol), shared by the client
-(:mod:`ectlab.eval.remote`) and the server (:mod:`ectlab.serve`).
+(:mod:`ectlab.eval.remote`) and the server (:mod:`ectlab.eval.serve`).
 
 Protocol (as openpi's ``WebsocketPolicyServer`` / ``WebsocketClientPolicy`` speak it):
 
@@ -45,7 +45,7 @@ DEFAULT_KEYS = {
 }
 
 EPISODE_KEY, CHUNK_KEY, BATCH_KEY = "ectlab/episode", "ectlab/chunk", "ectlab/batch"
-PROTOCOL = 1                     # metadata["ectlab"]["protocol"] of ectlab.serve
+PROTOCOL = 1                     # metadata["ectlab"]["protocol"] of ectlab.eval.serve
 
 
 class WireError(ValueError):

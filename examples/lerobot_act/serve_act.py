@@ -1,7 +1,7 @@
 """Serve a trained LeRobot policy (ACT; any policy with ``predict_action_chunk``) over ectlab's
 wire protocol (openpi's websocket protocol), so ectlab's cells run on it through a
 ``remote:`` entry.  Runs in the LeRobot environment; from ectlab it imports only
-``ectlab.serve`` / ``ectlab.eval.wire`` (numpy, msgpack, websockets)::
+``ectlab.eval.serve`` / ``ectlab.eval.wire`` (numpy, msgpack, websockets)::
 
     /work/lerobot_venv/bin/python examples/lerobot_act/serve_act.py \\
         outputs/act/checkpoints/last/pretrained_model --port 8765
@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))       # the repo root: ectlab.serve
-from ectlab.serve import PolicyServer                                 # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))       # the repo root: ectlab.eval.serve
+from ectlab.eval.serve import PolicyServer                            # noqa: E402
 
 STATE = ("ee_pos", "ee_quat", "gripper_qpos", "joint_pos")            # the export's observation.state
 CAMERAS = {"observation.images.agentview": "agentview_rgb", "observation.images.wrist": "eye_in_hand_rgb"}

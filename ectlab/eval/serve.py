@@ -2,9 +2,9 @@
 (:mod:`ectlab.eval.wire`), so another process -- ectlab's :class:`ectlab.eval.remote.RemotePolicy`,
 openpi's ``WebsocketClientPolicy``, a real robot's controller -- can drive it::
 
-    python -m ectlab.serve --checkpoint results/models/prefix/standard/s100/seed0/policy.pt \\
+    python -m ectlab.eval.serve --checkpoint results/models/prefix/standard/s100/seed0/policy.pt \\
         --embeddings results/embeddings/goal.npz --port 8000
-    python -m ectlab.serve --policy ectlab.eval.external:oracle_policy --episodes results/episodes/goal/*.hdf5
+    python -m ectlab.eval.serve --policy ectlab.eval.external:oracle_policy --episodes results/episodes/goal/*.hdf5
 
 On connect the server sends its metadata: ``action_dim`` (7), ``image_size`` and
 ``action_horizon`` when the policy knows them (a checkpoint does), and ``ectlab``: the
@@ -38,9 +38,9 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from .eval.wire import CHUNK_KEY, EPISODE_KEY, PROTOCOL, KeyMap, WireError, packb, unpackb
+from .wire import CHUNK_KEY, EPISODE_KEY, PROTOCOL, KeyMap, WireError, packb, unpackb
 
-log = logging.getLogger("ectlab.serve")
+log = logging.getLogger("ectlab.eval.serve")
 DEFAULT_MAX_SIZE = 16 * 2**20
 
 
@@ -228,19 +228,19 @@ def load_served_policy(*, checkpoint: str | None = None, policy: str | None = No
     if (checkpoint is None) == (policy is None):
         raise ValueError("give exactly one of checkpoint and policy")
     if checkpoint is not None:
-        from .eval.policy_adapter import FlowPolicyAdapter, load_policy_checked
-        from .language.embeddings import load_embeddings
-        from .training.checkpoint import load_policy
+        from .policy_adapter import FlowPolicyAdapter, load_policy_checked
+        from ..language.embeddings import load_embeddings
+        from ..training.checkpoint import load_policy
         table: dict | None = None
         for p in embeddings:
             table = {**(table or {}), **load_embeddings(p)}
         net = load_policy_checked(checkpoint, lambda p: load_policy(p, use_ema=True))
         pol = FlowPolicyAdapter(net, embeddings=table, seed=seed, num_steps=num_steps)
     else:
-        from .eval.external import make_policy
+        from .external import make_policy
         pol = make_policy(policy, kwargs)
     if episodes:
-        from .eval.cells import load_episodes
+        from .cells import load_episodes
         eps = [e for p in episodes for e in load_episodes(p)]
         if callable(getattr(pol, "reset", None)):
             pol.reset(eps)
@@ -248,7 +248,7 @@ def load_served_policy(*, checkpoint: str | None = None, policy: str | None = No
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m ectlab.serve",
+    ap = argparse.ArgumentParser(prog="python -m ectlab.eval.serve",
                                  description="Serve an ectlab model or external policy over openpi's websocket "
                                              "protocol.")
     src = ap.add_mutually_exclusive_group(required=True)

@@ -134,7 +134,7 @@ RECIPES.update(FIRST_STEP_RECIPES)
 def study_config(config_path: str | None, protocol: str = "recipe"):
     """The workflow config (``config_path``, default ``config/config.yaml``) with the study's
     fixed task set (:data:`PROTOCOLS`)."""
-    from .config import load_config
+    from ..config import load_config
     if protocol not in PROTOCOLS:
         raise ValueError(f"unknown protocol {protocol!r}; known: {sorted(PROTOCOLS)}")
     cfg = load_config(config_path or "config/config.yaml")
@@ -143,8 +143,8 @@ def study_config(config_path: str | None, protocol: str = "recipe"):
 
 
 def _task_files(cfg: dict, root: str) -> list[str]:
-    from .config import n_tasks
-    from .tasks.suites import task_names
+    from ..config import n_tasks
+    from ..tasks.suites import task_names
     return [f"{root}/demos/{s}/{t}.hdf5" for s in cfg["suites"] for t in task_names(s)[: n_tasks(cfg, s)]]
 
 
@@ -164,11 +164,11 @@ def build_data(variant: str, out: str, config_path: str | None = None) -> str:
         return "results"
     if variant not in DATA_VARIANTS:
         raise ValueError(f"unknown data variant {variant!r}; known: default, {', '.join(DATA_VARIANTS)}")
-    from .data.counterparts import build_counterparts, merge_pair_indices
-    from .data.demos import generate_demos
-    from .seeding import derive_seed
-    from .training.subsets import write_subsets
-    from .data.transforms import Transform
+    from ..data.counterparts import build_counterparts, merge_pair_indices
+    from ..data.demos import generate_demos
+    from ..seeding import derive_seed
+    from ..training.subsets import write_subsets
+    from ..data.transforms import Transform
     cfg = study_config(config_path)
     root = data_root(variant, out)
     d, c, sim = cfg["demos"], cfg["counterparts"], cfg["sim"]
@@ -204,12 +204,12 @@ def run_one(recipe: str, method: str = "standard", arch: str = "prefix", seed: i
     """Train one (recipe, method, arch, seed) on the default tasks, evaluate it on the stored
     ``id`` episodes and write ``result.json``; returns its content."""
     import torch
-    from .eval.cells import load_episodes
-    from .eval.rollout import FlowPolicyAdapter, RolloutConfig, evaluate
-    from .language.embeddings import load_embeddings
-    from .training.pipeline import grid_train_config
-    from .training.checkpoint import load_policy
-    from .training.train import train
+    from ..eval.cells import load_episodes
+    from ..eval.rollout import FlowPolicyAdapter, RolloutConfig, evaluate
+    from ..language.embeddings import load_embeddings
+    from ..training.pipeline import grid_train_config
+    from ..training.checkpoint import load_policy
+    from ..training.train import train
     cfg = study_config(config_path, protocol)
     rec = RECIPES[recipe]
     root = data_root(rec["data"], out)
@@ -250,10 +250,10 @@ def revalidate(out: str = "results/recipe_study", missing_only: bool = True) -> 
     (``branch_acc_t0``: those validated before they existed).  Returns the number of runs
     updated."""
     import torch
-    from .language.embeddings import load_embeddings
-    from .training.config import TrainConfig
-    from .training.checkpoint import load_policy
-    from .training.validation import build_validation_set, validate
+    from ..language.embeddings import load_embeddings
+    from ..training.config import TrainConfig
+    from ..training.checkpoint import load_policy
+    from ..training.validation import build_validation_set, validate
     torch.set_num_threads(1)
     emb = load_embeddings("results/language/embeddings.npz")
     n = 0
@@ -279,16 +279,16 @@ def eval_id(policy_path, cfg: dict, suites: Sequence[str] | None = None, n_exec:
     if cell not in STUDY_CELLS:
         raise ValueError(f"the recipe studies score only {STUDY_CELLS}, never {cell!r}")
     import torch
-    from .eval.cells import load_episodes
-    from .eval.rollout import FlowPolicyAdapter, RolloutConfig, evaluate
-    from .language.embeddings import load_embeddings
-    from .training.checkpoint import load_policy
+    from ..eval.cells import load_episodes
+    from ..eval.rollout import FlowPolicyAdapter, RolloutConfig, evaluate
+    from ..language.embeddings import load_embeddings
+    from ..training.checkpoint import load_policy
     ev = cfg["eval"]
     torch.set_num_threads(1)
     adapter = FlowPolicyAdapter(load_policy(policy_path), embeddings=load_embeddings("results/language/embeddings.npz"),
                                 seed=cfg["seed"])
-    from .config import n_tasks
-    from .tasks.suites import task_names
+    from ..config import n_tasks
+    from ..tasks.suites import task_names
     out = {}
     for suite in suites or cfg["suites"]:
         # only the protocol's tasks, whatever else the workflow's episode file holds
@@ -314,7 +314,7 @@ def study_table(results: Sequence[dict], alpha: float = 0.05):
     """One row per run: recipe, method, CPU minutes, ID per suite and pooled (Wilson
     interval), validation metrics."""
     import pandas as pd
-    from .stats import wilson
+    from ..stats import wilson
     rows = []
     for r in results:
         v = r.get("validation") or {}
