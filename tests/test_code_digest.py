@@ -1,11 +1,11 @@
 """Code-aware reruns: the module closure of a rule script and its digest; the heavy stages'
-closures hold no evaluation, report or mech module; ``python -m ectlab.code_digest``."""
+closures hold no evaluation, report or mech module; ``python -m ectlab.run.code_digest``."""
 import shutil
 from pathlib import Path
 
 import pytest
 
-from ectlab.code_digest import (ROOT, _module_name, closure_reasons, explain, main, module_closure, module_rules,
+from ectlab.run.code_digest import (ROOT, _module_name, closure_reasons, explain, main, module_closure, module_rules,
                                 rule_scripts, script_digest)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -18,7 +18,7 @@ def rel(paths):
 
 def test_closure_follows_absolute_relative_and_function_level_imports():
     demos = rel(module_closure(SCRIPTS / "demos.py"))
-    assert {"__init__.py", "demos.py", "expert.py", "sim/env.py", "tasks/suites.py"} <= demos
+    assert {"__init__.py", "data/__init__.py", "data/demos.py", "data/expert.py", "sim/env.py", "tasks/suites.py"} <= demos
     assert "training/train.py" not in demos and "policy/base.py" not in demos
     train = rel(module_closure(SCRIPTS / "train.py"))
     # train.py imports validation inside a function, validation imports samplers relatively
@@ -49,8 +49,7 @@ def test_digest_changes_with_a_module_in_the_closure_only(tmp_path):
 HEAVY = ("demos.py", "counterparts.py", "embed_instructions.py", "train.py", "mech_train.py",
          "layout_demos.py", "layout_selections.py", "layout_natural_pairs.py", "layout_embeddings.py",
          "layout_train.py")
-FORBIDDEN = ("ectlab.eval", "ectlab.report", "ectlab.mech",
-             "ectlab.readme_results")
+FORBIDDEN = ("ectlab.eval", "ectlab.report", "ectlab.mech")      # the README tool is ectlab.report.readme_results
 #: {script: {module under FORBIDDEN: why the stage needs it}} -- written by hand, kept short.
 #: Empty: the one evaluation module a heavy stage used, the scene validity check the
 #: counterpart stage shares with the cells, lives in ectlab.tasks.validity, and the
@@ -75,7 +74,7 @@ def test_every_rule_script_is_parsed_and_digests_its_own_script():
     assert [r for r in rules if r.code != r.script] == []
     assert {"demos", "counterparts", "embed_instructions", "train", "evaluate", "labels"} <= {r.name for r in rules}
     for s in SCRIPTS.glob("*.py"):
-        assert "ectlab.job" in names(s), s.name
+        assert "ectlab.run.job" in names(s), s.name
 
 
 @pytest.mark.parametrize("script", HEAVY)
@@ -135,8 +134,8 @@ def test_a_new_lazy_import_is_caught_and_explained(tmp_path, capsys):
     lazy hop."""
     root = tmp_path / "ectlab"
     shutil.copytree(ROOT, root, ignore=shutil.ignore_patterns("__pycache__"))
-    f = root / "embedding_texts.py"
-    f.write_text(f.read_text() + "\n\ndef _late():\n    from .eval.labels import label_records\n"
+    f = root / "language" / "texts.py"
+    f.write_text(f.read_text() + "\n\ndef _late():\n    from ..eval.labels import label_records\n"
                  "    return label_records\n")
     s = SCRIPTS / "embed_instructions.py"
     mods = names(s, root)
@@ -144,7 +143,7 @@ def test_a_new_lazy_import_is_caught_and_explained(tmp_path, capsys):
     why = closure_reasons(s, root)[root / "eval" / "labels.py"]
     assert why.importer == f and why.lazy and why.name.startswith("ectlab.eval.labels")
     line = next(ln for ln in explain(s, root).splitlines() if ln.startswith("ectlab.eval.labels "))
-    assert "ectlab.embedding_texts:" in line and "(lazy)" in line and line.endswith("> ectlab.eval.labels")
+    assert "ectlab.language.texts:" in line and "(lazy)" in line and line.endswith("> ectlab.eval.labels")
     # the command line, on the installed package: a rule name, a script name or a path
     for target in ("embed_instructions", "embed_instructions.py", str(s)):
         assert main(["--explain", target, "--workflow", str(REPO / "workflow")]) == 0
@@ -152,7 +151,7 @@ def test_a_new_lazy_import_is_caught_and_explained(tmp_path, capsys):
         head, *rows = out.splitlines()
         assert f"{len(module_closure(s))} ectlab modules" in head and "embed_instructions" in head
         assert len(rows) == len(module_closure(s))
-        assert any(r.startswith("ectlab.io.episodes ") and "ectlab.embedding_texts:" in r for r in rows)
+        assert any(r.startswith("ectlab.io.episodes ") and "ectlab.language.texts:" in r for r in rows)
     assert main(["--module", "ectlab.eval.labels", "--workflow", str(REPO / "workflow")]) == 0
     out = capsys.readouterr().out
     assert "  labels\n" in out and "  train\n" not in out and "  embed_instructions\n" not in out

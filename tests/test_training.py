@@ -544,8 +544,8 @@ def test_non_finite_loss_stops_with_model_and_update(demo_dir, emb, tmp_path, mo
 def test_corrupt_inputs_are_named_by_path(demo_dir, emb, tmp_path):
     import shutil
 
-    from ectlab.demos import DemoFileError
-    from ectlab.language import load_embeddings
+    from ectlab.data.demos import DemoFileError
+    from ectlab.language.embeddings import load_embeddings
     d = tmp_path / "demos"
     shutil.copytree(demo_dir, d)
     bad = files(d)[1]
@@ -612,7 +612,7 @@ def test_kill9_after_a_checkpoint_resumes_from_it(demo_dir, emb, tmp_path, capsy
 
 
 def test_fault_hold_points_are_checked(monkeypatch):
-    from ectlab import job as J
+    from ectlab.run import job as J
     monkeypatch.setenv("ECTLAB_FAULT_HOLD", "evaluate:train_checkpoint")
     monkeypatch.setattr(J, "_RULE", "train")
     J.fault_hold("train_checkpoint", "not this rule's")          # returns: the hold is for rule evaluate only

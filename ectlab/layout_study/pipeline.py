@@ -2,7 +2,7 @@
 configurations -> trained models (see :mod:`ectlab.layout_study.budgets`); the evaluation
 side (rollouts to records, the oracle) is :mod:`ectlab.layout_study.evaluation`, kept apart
 so that no evaluation module enters the training rules' code digest
-(:mod:`ectlab.code_digest`).
+(:mod:`ectlab.run.code_digest`).
 
 All models of the study use the same number of updates and batch size (compute-matched);
 the rest of the recipe (learning rate, warm-up, EMA, action horizon, the shared
@@ -99,9 +99,9 @@ def pool_summary(policy_path: str | os.PathLike) -> dict:
 
 def layout_embeddings(episode_files: Sequence[str], out_path: str) -> list[str]:
     """Embed every training instruction of the family and every text the stored episodes
-    deliver (:func:`ectlab.language.save_embeddings`)."""
+    deliver (:func:`ectlab.language.embeddings.save_embeddings`)."""
     from ..io import delivered_texts
-    from ..language import save_embeddings
+    from ..language.embeddings import save_embeddings
     from .family import OBJECTS, instruction
     texts = sorted(set(delivered_texts(episode_files)) | {instruction(o) for o in OBJECTS})
     save_embeddings(out_path, texts)

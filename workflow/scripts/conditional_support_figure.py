@@ -1,10 +1,10 @@
 """Snakemake script for rule `conditional_support_figure`."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
-from ectlab.counterparts import load_summaries  # noqa: E402
-from ectlab.figures import conditional_support_figure  # noqa: E402
+from ectlab.data.counterparts import load_summaries  # noqa: E402
+from ectlab.data.figures import conditional_support_figure  # noqa: E402
 
 conditional_support_figure(load_summaries(list(snakemake.input)), snakemake.output[0])

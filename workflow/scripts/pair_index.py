@@ -1,11 +1,11 @@
 """Snakemake script for rule `pair_index` (and `layout_constructed_pairs`): concatenate the
 per-task pair indices."""
 
-from ectlab.job import job
+from ectlab.run.job import job
 
-snakemake = job(globals())  # threads, fd-level log capture (ectlab.job)
+snakemake = job(globals())  # threads, fd-level log capture (ectlab.run.job)
 
-from ectlab.counterparts import merge_pair_indices  # noqa: E402
+from ectlab.data.counterparts import merge_pair_indices  # noqa: E402
 
 df = merge_pair_indices(list(snakemake.input))
 df.to_csv(snakemake.output[0], index=False)
