@@ -47,7 +47,7 @@ def rl_params(cfg: dict) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--policy", required=True)
+    ap.add_argument("--policy", help="the imitation checkpoint (not with --table)")
     ap.add_argument("--config", default=str(ROOT / "config/config.yaml"))
     ap.add_argument("--embeddings", default="results/language/embeddings.npz")
     ap.add_argument("--work", default=None, help="work directory (default results/work/rl_bench/<policy dir name>)")
@@ -61,6 +61,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.table:
         return table(a.table[0], a.table[1:], a.config)
+    if not a.policy:
+        ap.error("--policy is required (except with --table)")
 
     from ectlab.config import load_config
     from ectlab.rl.pipeline import rl_job
