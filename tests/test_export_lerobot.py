@@ -15,6 +15,10 @@ import pytest
 from ectlab.data.counterparts import build_counterparts, merge_pair_indices
 from ectlab.data.demos import DemoFileError, generate_demos
 from ectlab.export import lerobot as lr
+from ectlab.export.lerobot_layout import CAMERAS, ExportError
+from ectlab.export.lerobot_stats import STAT_KEYS, histogram_quantile
+from ectlab.export.lerobot_video import video_frame_timestamps
+from ectlab.io.video import decode_rgb
 from ectlab.training.synthetic import write_mirrored_counterparts, write_synthetic_demos
 from ectlab.data.transforms import Transform
 
@@ -163,7 +167,7 @@ def test_parquet_files_have_the_declared_schema(exported):
                             ("from_timestamp", pa.float64()), ("to_timestamp", pa.float64())):
                 assert schema.field(f"videos/{key}/{name}").type == t
         for feat in info["features"]:
-            for s in lr.STAT_KEYS:
+            for s in STAT_KEYS:
                 assert f"stats/{feat}/{s}" in schema.names
     tasks = pq.read_schema(out / "meta/tasks.parquet")
     assert tasks.names == ["task_index", "task"] and tasks.field("task_index").type == pa.int64()
@@ -199,13 +203,13 @@ def test_frames_equal_the_source_hdf5_exactly(exported, sources):
 def test_decoded_video_matches_source_frames(exported, sources):
     out, _ = exported
     info, eps, _, _ = _load(out)
-    for key, obs_key in lr.CAMERAS.items():
+    for key, obs_key in CAMERAS.items():
         by_file = eps.groupby([f"videos/{key}/chunk_index", f"videos/{key}/file_index"], sort=True)
         for (c, fi), rows in by_file:
             p = out / info["video_path"].format(video_key=key, chunk_index=c, file_index=fi)
-            frames = lr.read_video_frames(p)
+            frames = decode_rgb(p)
             assert len(frames) == rows["length"].sum()                       # exact frame count
-            np.testing.assert_allclose(lr.video_frame_timestamps(p), np.arange(len(frames)) / FPS, atol=1e-9)
+            np.testing.assert_allclose(video_frame_timestamps(p), np.arange(len(frames)) / FPS, atol=1e-9)
             prev_last = None
             for _, e in rows.sort_values(f"videos/{key}/from_timestamp").iterrows():
                 lo = round(e[f"videos/{key}/from_timestamp"] * FPS)
@@ -262,7 +266,7 @@ def test_statistics_are_exact_over_all_frames(exported, sources):
     assert list(stats) == list(info["features"])
     state = np.stack(data["observation.state"].to_numpy()).astype(np.float64)
     s = stats["observation.state"]
-    assert set(s) == set(lr.STAT_KEYS) and s["count"] == [len(data)]
+    assert set(s) == set(STAT_KEYS) and s["count"] == [len(data)]
     np.testing.assert_array_equal(s["min"], state.min(0))
     np.testing.assert_array_equal(s["max"], state.max(0))
     np.testing.assert_allclose(s["mean"], state.mean(0), rtol=1e-12)
@@ -336,7 +340,7 @@ def test_file_rollover_keeps_metadata_consistent(tmp_path):
             assert e[f"videos/{key}/to_timestamp"] == pytest.approx(e["length"] / info["fps"])
             p = out / info["video_path"].format(video_key=key, chunk_index=e[f"videos/{key}/chunk_index"],
                                                 file_index=e[f"videos/{key}/file_index"])
-            assert len(lr.read_video_frames(p)) == e["length"]
+            assert len(decode_rgb(p)) == e["length"]
     # synthetic counterparts carry no link attributes: the pair index alone links them
     cps = eps[eps.ectlab_source == "counterpart"]
     assert cps.ectlab_counterpart_of.tolist() == [0, 1, 2] and set(cps.ectlab_transform) == {"mirror_x"}
@@ -345,7 +349,7 @@ def test_file_rollover_keeps_metadata_consistent(tmp_path):
     lr.export_lerobot([src], out, counterpart_paths=[cp], pair_index=tmp_path / "pairs.csv")
     assert sorted(p.relative_to(out).as_posix() for p in (out / "data").rglob("*.parquet")) == \
         ["data/chunk-000/file-000.parquet"]
-    assert len(lr.read_video_frames(out / "videos/observation.images.wrist/chunk-000/file-000.mp4")) == 74
+    assert len(decode_rgb(out / "videos/observation.images.wrist/chunk-000/file-000.mp4")) == 74
 
 
 def test_histogram_quantile_equals_numpy():
@@ -354,7 +358,7 @@ def test_histogram_quantile_equals_numpy():
         x = rng.integers(0, 256, n)
         counts = np.bincount(x, minlength=256)
         for q in (0.0, 0.01, 0.1, 0.5, 0.9, 0.99, 1.0):
-            assert lr.histogram_quantile(counts, q) == pytest.approx(np.quantile(x, q), abs=1e-9)
+            assert histogram_quantile(counts, q) == pytest.approx(np.quantile(x, q), abs=1e-9)
 
 
 def test_missing_or_corrupt_input_names_the_path(sources, tmp_path, capsys):
@@ -367,7 +371,7 @@ def test_missing_or_corrupt_input_names_the_path(sources, tmp_path, capsys):
     with pytest.raises(DemoFileError, match=str(corrupt)):
         lr.export_lerobot([sources["demos"][0], corrupt], tmp_path / "out")
     no_index = tmp_path / "pair_index.csv"
-    with pytest.raises(lr.ExportError, match=str(no_index)):
+    with pytest.raises(ExportError, match=str(no_index)):
         lr.export_lerobot(sources["demos"], tmp_path / "out", counterpart_paths=sources["counterparts"],
                           pair_index=no_index)
     assert not (tmp_path / "out").exists() and not (tmp_path / "out.partial").exists()
@@ -379,7 +383,7 @@ def test_missing_or_corrupt_input_names_the_path(sources, tmp_path, capsys):
 def test_bad_links_and_options_are_refused(sources, tmp_path):
     demos, cps, index = sources["demos"], sources["counterparts"], sources["pair_index"]
     # a counterpart whose original is not exported
-    with pytest.raises(lr.ExportError, match="not among the exported demos"):
+    with pytest.raises(ExportError, match="not among the exported demos"):
         lr.export_lerobot(demos[:1], tmp_path / "out", counterpart_paths=cps, pair_index=index)
     rows = pd.read_csv(index)
     for col in ("source_file", "counterpart_file"):          # copies elsewhere: absolute paths
@@ -387,21 +391,21 @@ def test_bad_links_and_options_are_refused(sources, tmp_path):
     # a counterpart the pair index does not list
     short = tmp_path / "short.csv"
     rows.iloc[1:].to_csv(short, index=False)
-    with pytest.raises(lr.ExportError, match="has no row in the pair index"):
+    with pytest.raises(ExportError, match="has no row in the pair index"):
         lr.export_lerobot(demos, tmp_path / "out", counterpart_paths=cps, pair_index=short)
     # a pair index that contradicts the counterpart's own attributes
     wrong = rows.assign(transform="mirror_x")
     wrong.to_csv(tmp_path / "wrong.csv", index=False)
-    with pytest.raises(lr.ExportError, match="disagree with the pair index"):
+    with pytest.raises(ExportError, match="disagree with the pair index"):
         lr.export_lerobot(demos, tmp_path / "out", counterpart_paths=cps, pair_index=tmp_path / "wrong.csv")
-    with pytest.raises(lr.ExportError, match="pair index"):
+    with pytest.raises(ExportError, match="pair index"):
         lr.export_lerobot(demos, tmp_path / "out", counterpart_paths=cps)
-    with pytest.raises(lr.ExportError, match="disagrees with the recorded control rate"):
+    with pytest.raises(ExportError, match="disagrees with the recorded control rate"):
         lr.export_lerobot(demos, tmp_path / "out", fps=30)
     busy = tmp_path / "busy"
     busy.mkdir()
     (busy / "keep.txt").write_text("mine")
-    with pytest.raises(lr.ExportError, match="refusing to replace .*keep.txt"):
+    with pytest.raises(ExportError, match="refusing to replace .*keep.txt"):
         lr.export_lerobot(demos, busy)
     assert (busy / "keep.txt").read_text() == "mine"
 
