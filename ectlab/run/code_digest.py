@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import ast
 import hashlib
+import os
 import re
 import sys
 from dataclasses import dataclass
@@ -104,21 +105,52 @@ class Reason:
     lazy: bool
 
 
+def _tree_stamp(root: Path) -> str:
+    """A hash of which ``.py`` files exist under ``root``: what resolving a dotted name to a
+    file (:func:`_module_file`) depends on, so resolved imports are cached per stamp."""
+    names = []
+    for dirpath, dirnames, filenames in os.walk(root):
+        dirnames[:] = sorted(d for d in dirnames if d != "__pycache__")
+        names.extend(f"{dirpath}/{f}" for f in sorted(filenames) if f.endswith(".py"))
+    return hashlib.sha1("\0".join(names).encode()).hexdigest()
+
+
+@lru_cache(maxsize=None)
+def _module_name_cached(path_s: str, root_s: str) -> str:
+    return _module_name(Path(path_s), Path(root_s))
+
+
+@lru_cache(maxsize=None)
+def _resolved_sites(path_s: str, module: str | None, root_s: str, _tree: str, _mtime: int, _size: int
+                    ) -> tuple[tuple[Path, str, int, bool], ...]:
+    """``(file, name, line, lazy)`` for every import site of ``path`` (in line, name order)
+    and every ``ectlab`` file it reaches: the module ``name`` and each parent package
+    (``_tree``: :func:`_tree_stamp`, ``_mtime``/``_size``: ``path``'s stat, as cache keys)."""
+    root = Path(root_s)
+    out = []
+    for name, line, lazy in sorted(_imports_cached(path_s, module, _mtime, _size), key=lambda x: (x[1], x[0])):
+        parts = name.split(".")
+        for k in range(1, len(parts) + 1):
+            f = _module_file(".".join(parts[:k]), root)
+            if f is not None:
+                out.append((f, name, line, lazy))
+    return tuple(out)
+
+
 def closure_reasons(script: str | Path, root: Path = ROOT) -> dict[Path, Reason]:
     """Every file of :func:`module_closure` with the import that first reaches it on a
     shortest chain from ``script`` (breadth first; ties broken by file, line and name)."""
     reasons: dict[Path, Reason] = {}
+    tree, root_s = _tree_stamp(root), str(root)
     frontier = [(Path(script), None)]
     while frontier:
         nxt = []
         for path, mod in frontier:
-            for name, line, lazy in sorted(_import_sites(path, mod), key=lambda x: (x[1], x[0])):
-                parts = name.split(".")
-                for k in range(1, len(parts) + 1):
-                    f = _module_file(".".join(parts[:k]), root)
-                    if f is not None and f not in reasons:
-                        reasons[f] = Reason(path, name, line, lazy)
-                        nxt.append((f, _module_name(f, root)))
+            st = path.stat()
+            for f, name, line, lazy in _resolved_sites(str(path), mod, root_s, tree, st.st_mtime_ns, st.st_size):
+                if f not in reasons:
+                    reasons[f] = Reason(path, name, line, lazy)
+                    nxt.append((f, _module_name_cached(str(f), root_s)))
         frontier = nxt
     return reasons
 
@@ -132,8 +164,10 @@ def module_closure(script: str | Path, root: Path = ROOT) -> list[Path]:
 
 @lru_cache(maxsize=None)
 def _digest_cached(script: str, root: str, stamp: tuple) -> str:
+    """``stamp``: ``(file, mtime_ns, size)`` of every file of the script's closure, sorted."""
     h = hashlib.sha256()
-    for f in module_closure(script, Path(root)):
+    for f_s, _, _ in stamp:
+        f = Path(f_s)
         h.update(str(f.relative_to(Path(root).parent)).encode())
         h.update(b"\0")
         h.update(f.read_bytes())

@@ -1,4 +1,4 @@
-"""Snakemake script for rule `evaluate` (and `stress_eval`, `probe_eval`, `mech_evaluate`): one
+"""Snakemake script for rule `evaluate` (and `stress_eval`, `probe_eval`, `mech_evaluate`, `rl_evaluate`): one
 model on one suite's stored episodes."""
 
 from ectlab.run.job import job
