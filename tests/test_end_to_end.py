@@ -171,8 +171,8 @@ def _job_blocks(log: str, rule: str) -> list[dict[str, str]]:
 
 
 def _kill_during(cwd: Path, rule: str, delay: float = 1.5, hold: str | None = None, ready=None,
-                 timeout: float = 1800) -> tuple[str, dict[str, str]]:
-    """Start ``snakemake -j2 all`` on the smoke config and SIGKILL the whole process group
+                 timeout: float = 1800, targets: tuple[str, ...] = ("all",)) -> tuple[str, dict[str, str]]:
+    """Start ``snakemake -j2 <targets>`` on the smoke config and SIGKILL the whole process group
     (Snakemake and every job) while a job of ``rule`` runs.  Without ``hold``: ``delay``
     seconds after Snakemake launches the job.  With ``hold`` (``<rule>:<point>`` of
     :func:`ectlab.run.job.fault_hold`, set in ``ECTLAB_FAULT_HOLD`` for this run only): once the
@@ -183,7 +183,7 @@ def _kill_during(cwd: Path, rule: str, delay: float = 1.5, hold: str | None = No
     env.pop("MUJOCO_GL", None)
     if hold:
         env["ECTLAB_FAULT_HOLD"] = hold
-    proc = subprocess.Popen([SNAKEMAKE, "-j2", "all", "--configfile", "config/smoke.yaml"], cwd=cwd, env=env,
+    proc = subprocess.Popen([SNAKEMAKE, "-j2", *targets, "--configfile", "config/smoke.yaml"], cwd=cwd, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     lines: list[str] = []
 
@@ -259,24 +259,49 @@ def _same_output(a: Path, b: Path) -> bool:
     return a.read_bytes() == b.read_bytes()
 
 
+def _smoke_job(run: Path, rule: str, **wildcards: str) -> dict[str, str]:
+    """The block (:func:`_job_blocks`) of the ``rule`` job the finished run ``run`` ran
+    first among those whose wildcards include ``wildcards``, from its Snakemake logs."""
+    for lp in sorted((run / ".snakemake" / "log").glob("*.snakemake.log")):
+        for b in _job_blocks(lp.read_text(), rule):
+            wc = dict(kv.split("=", 1) for kv in b.get("wildcards", "").split(", ") if "=" in kv)
+            if "output" in b and all(wc.get(k) == v for k, v in wildcards.items()):
+                return b
+    raise AssertionError(f"the smoke run ran no {rule} job with {wildcards}")
+
+
 def test_kill9_during_counterparts_training_and_evaluation_is_survived(smoke_run, tmp_path):
-    """kill -9 of Snakemake and all its jobs during counterpart replay (1.5 s in), then
-    during training once a job has written its first checkpoint (update 2 of 4; the job
-    holds there, ECTLAB_FAULT_HOLD), then during evaluation once a job has rolled out its
-    first episode.  After each kill and `snakemake --unlock`: the killed job itself is
-    planned again (its outputs, not just some job of the rule); a killed evaluation left
-    no records; the killed job, rerun on its own, resumes where it can (training: from its
-    checkpoint, as its log says) and writes outputs byte-identical to the uninterrupted
-    smoke run's (a checkpoint: identical content, :func:`_same_output`).  A plain rerun of `snakemake -j2 all` then finishes the run and every
-    table is byte-identical to the smoke run's."""
+    """kill -9 of Snakemake and all its jobs, in a copy of the finished smoke run (results
+    and Snakemake's metadata, modification times kept) in which one job is undone at a time
+    (its outputs, log and, for training, its work directory removed) and run on its own:
+    a counterpart replay (killed 1.5 s in), the prefix ECT-loss training job once it has
+    written its first checkpoint (update 2 of 4; the job holds there, ECTLAB_FAULT_HOLD),
+    and an evaluation once it has rolled out its first episode.  After each kill and
+    `snakemake --unlock`: the killed job itself is planned again by a dry run of ``all``
+    (its outputs, not just some job of the rule); a killed evaluation left no records; the
+    killed job, rerun on its own, resumes where it can (training: from its checkpoint, as
+    its log says) and writes outputs byte-identical to the uninterrupted smoke run's (a
+    checkpoint: identical content, :func:`_same_output`).  A plain `snakemake -j2 all` then
+    finishes the run and every table is byte-identical to the smoke run's."""
     import torch
-    d = _copy_workflow(tmp_path / "killed")
-    for rule, hold, ready in (
-            ("counterparts", None, None),
-            ("train", "train:train_checkpoint", lambda job: (d / _train_work_dir(job) / "policy.pt").is_file()),
-            ("evaluate", "evaluate:evaluate_episode", None)):
-        _, job = _kill_during(d, rule, hold=hold, ready=ready)
-        outputs = [p.strip() for p in job["output"].split(",")]
+    d = tmp_path / "killed"
+    shutil.copytree(smoke_run, d, symlinks=True, ignore=shutil.ignore_patterns("locks"))
+    plan = _run(d, "-n", "all", "--configfile", "config/smoke.yaml")
+    assert "Nothing to be done" in plan.stdout + plan.stderr, (plan.stdout + plan.stderr)[-3000:]
+    for rule, hold, ready, wildcards in (
+            ("counterparts", None, None, {}),
+            ("train", "train:train_checkpoint", lambda job: (d / _train_work_dir(job) / "policy.pt").is_file(),
+             {"arch": "prefix", "method": "ect_loss"}),
+            ("evaluate", "evaluate:evaluate_episode", None, {"arch": "prefix", "method": "standard", "scale": "100"})):
+        undone = _smoke_job(smoke_run, rule, **wildcards)
+        outputs = [p.strip() for p in undone["output"].split(",")]
+        for p in [*outputs, undone.get("log", "")]:
+            if p and (d / p).is_file():
+                (d / p).unlink()
+        if rule == "train":
+            shutil.rmtree(d / _train_work_dir(undone))
+        _, job = _kill_during(d, rule, hold=hold, ready=ready, targets=tuple(outputs))
+        assert job["output"] == undone["output"], (job, undone)
         if rule == "train":
             ckpt = torch.load(d / _train_work_dir(job) / "policy.pt", map_location="cpu", weights_only=True)
             assert ckpt["step"] == 2, ckpt["step"]            # smoke: 4 updates, a checkpoint every 2
