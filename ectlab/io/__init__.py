@@ -2,6 +2,7 @@
 here, so that the file knowledge lives in one place.
 
 * :mod:`.attrs`     HDF5 attribute decoding (``bytes`` -> ``str``, JSON attributes);
+* :mod:`.hdf5`      opening an HDF5 file read-only with an error naming it (the demo and episode readers');
 * :mod:`.demos`     demo and counterpart files (robomimic layout, ``ectlab.data.demos``):
                     opening with named errors, demo names in natural order, scenes and layouts;
 * :mod:`.paths`     pair-index paths (:func:`resolve_pair_path`: as written, else relative to the index);

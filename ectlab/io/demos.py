@@ -10,6 +10,7 @@ from typing import Iterator
 import h5py
 
 from .attrs import json_attr
+from .hdf5 import open_hdf5
 
 __all__ = ["DemoFileError", "open_demo_file", "open_counterpart_file", "demo_sort_key", "demo_names",
            "iter_demos", "load_scene", "demo_layout"]
@@ -23,12 +24,7 @@ def open_demo_file(path: str | os.PathLike) -> h5py.File:
     """Open a demo file read-only; a missing, truncated or corrupt file, or one without the
     ``data`` group and file attributes, raises :class:`DemoFileError` naming it."""
     p = Path(path)
-    if not p.exists():
-        raise DemoFileError(f"demo file not found: {p}")
-    try:
-        f = h5py.File(p, "r")
-    except OSError as e:
-        raise DemoFileError(f"demo file is corrupt or not HDF5: {p} ({e})") from e
+    f = open_hdf5(p, DemoFileError, "demo file")
     if "data" not in f or "suite" not in f.attrs:
         f.close()
         raise DemoFileError(f"demo file lacks the 'data' group or file attributes: {p}")

@@ -11,6 +11,7 @@ from typing import Iterable
 import h5py
 
 from .attrs import as_str
+from .hdf5 import open_hdf5
 
 __all__ = ["EpisodeFileError", "open_episode_file", "episode_names", "scene_layout", "delivered_texts"]
 
@@ -25,12 +26,7 @@ def open_episode_file(path: str | os.PathLike) -> h5py.File:
     """Open an episode file read-only; a missing, corrupt or foreign file raises
     :class:`EpisodeFileError` naming it."""
     path = Path(path)
-    if not path.exists():
-        raise EpisodeFileError(f"episode file not found: {path}")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as e:
-        raise EpisodeFileError(f"episode file is corrupt or not HDF5: {path} ({e})") from e
+    f = open_hdf5(path, EpisodeFileError, "episode file")
     if f.attrs.get("kind") != KIND or "episodes" not in f:
         f.close()
         raise EpisodeFileError(f"not an ectlab episode file: {path}")
