@@ -123,6 +123,26 @@ def _suite_axes(suites: Sequence[str], height: float = 3.0, width: float = 3.3):
     return fig, list(axes[0])
 
 
+def _cell_bars(ax, m: pd.DataFrame, cells: Sequence[str], value: str, j: int, width: float,
+               model: tuple[str, str, int], label: str) -> None:
+    """Model ``j``'s bars of a grouped bar chart over ``cells``: 100 * column ``value`` of
+    each cell in ``m`` (indexed by cell) with the error bar to columns ``lo`` / ``hi``, in the
+    model's colour, hatched for the second architecture; nothing if ``m`` has no cell."""
+    arch, method, scale = model
+    xs, ys, lo, hi = [], [], [], []
+    for i, c in enumerate(cells):
+        if c in m.index:
+            r = m.loc[c]
+            xs.append(i - 0.4 + width * (j + 0.5))
+            ys.append(100 * r[value])
+            lo.append(100 * (r[value] - r["lo"]))
+            hi.append(100 * (r["hi"] - r[value]))
+    if xs:
+        ax.bar(xs, ys, width=width * 0.95, color=_model_color(method, scale),
+               hatch="//" if arch != ARCH_ORDER[0] else None, edgecolor="0.25", lw=0.3,
+               yerr=[lo, hi], error_kw={"elinewidth": 0.6, "capsize": 1.5}, label=label)
+
+
 # ----------------------------------------------------------------------------- success per cell
 def cell_success_figure(records: pd.DataFrame, outputs: Sequence[str], alpha: float = 0.05) -> None:
     """Success (pooled over seeds) per suite and cell with Wilson error bars, one bar per
@@ -142,19 +162,7 @@ def cell_success_figure(records: pd.DataFrame, outputs: Sequence[str], alpha: fl
         _shade_counterfactual(ax, cells)
         for j, (arch, method, scale) in enumerate(models):
             m = d[(d["arch"] == arch) & (d["method"] == method) & (d["scale"] == scale)].set_index("cell")
-            xs, ys, lo, hi = [], [], [], []
-            for i, c in enumerate(cells):
-                if c in m.index:
-                    r = m.loc[c]
-                    xs.append(i - 0.4 + width * (j + 0.5))
-                    ys.append(100 * r["pooled"])
-                    lo.append(100 * (r["pooled"] - r["lo"]))
-                    hi.append(100 * (r["hi"] - r["pooled"]))
-            if xs:
-                ax.bar(xs, ys, width=width * 0.95, color=_model_color(method, scale),
-                       hatch="//" if arch != ARCH_ORDER[0] else None, edgecolor="0.25", lw=0.3,
-                       yerr=[lo, hi], error_kw={"elinewidth": 0.6, "capsize": 1.5},
-                       label=_model_name(arch, method, scale))
+            _cell_bars(ax, m, cells, "pooled", j, width, (arch, method, scale), _model_name(arch, method, scale))
         ax.set_xticks(range(len(cells)))
         ax.set_xticklabels([CELL_LABEL.get(c, c) for c in cells], fontsize=7)
         ax.set_ylim(0, 112)
@@ -193,19 +201,8 @@ def ect_gains_figure(records: pd.DataFrame, outputs: Sequence[str], main_scale: 
         ax.axhline(0, color="0.3", lw=0.6)
         for j, (arch, method, scale) in enumerate(models):
             m = d[(d["arch"] == arch) & (d["method"] == method)].set_index("cell")
-            xs, ys, lo, hi = [], [], [], []
-            for i, c in enumerate(cells):
-                if c in m.index:
-                    r = m.loc[c]
-                    xs.append(i - 0.4 + width * (j + 0.5))
-                    ys.append(100 * r["pooled_diff"])
-                    lo.append(100 * (r["pooled_diff"] - r["lo"]))
-                    hi.append(100 * (r["hi"] - r["pooled_diff"]))
-            if xs:
-                ax.bar(xs, ys, width=width * 0.95, color=_model_color(method, scale),
-                       hatch="//" if arch != ARCH_ORDER[0] else None, edgecolor="0.25", lw=0.3,
-                       yerr=[lo, hi], error_kw={"elinewidth": 0.6, "capsize": 1.5},
-                       label=f"{arch} {METHOD_LABEL.get(method, method)} - {METHOD_LABEL[REFERENCE]}")
+            _cell_bars(ax, m, cells, "pooled_diff", j, width, (arch, method, scale),
+                       f"{arch} {METHOD_LABEL.get(method, method)} - {METHOD_LABEL[REFERENCE]}")
         ax.set_xticks(range(len(cells)))
         ax.set_xticklabels([CELL_LABEL.get(c, c) for c in cells], fontsize=7)
         ax.set_ylim(-105, 105)
