@@ -128,25 +128,15 @@ def swap_candidates(spec: TaskSpec, base: Scene) -> list[tuple[int, str, str]]:
     objs = [o.name for o in base.objects]
     fixs = [f.name for f in base.fixtures]
     out, seen = [], set()
-
-    def add(tier, a, b):
-        key = frozenset((a, b))
-        if a == b or key in seen or _look(base, a) == _look(base, b):
-            return
-        seen.add(key)
-        out.append((tier, a, b))
-    for a in goal_objs:
-        for b in objs:
-            add(0, a, b)
-    for a in goal_fix:
-        for b in fixs:
-            add(1, a, b)
-    for a in goal_objs:
-        for b in fixs:
-            add(2, a, b)
-    for a in goal_fix:
-        for b in objs:
-            add(2, a, b)
+    for tier, firsts, seconds in ((0, goal_objs, objs), (1, goal_fix, fixs), (2, goal_objs, fixs),
+                                  (2, goal_fix, objs)):
+        for a in firsts:
+            for b in seconds:
+                key = frozenset((a, b))
+                if a == b or key in seen or _look(base, a) == _look(base, b):
+                    continue
+                seen.add(key)
+                out.append((tier, a, b))
     return out
 
 
