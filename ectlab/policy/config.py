@@ -19,6 +19,14 @@ PROPRIO_FEATURES = {"ee_pos": 3, "ee_quat": 4, "gripper_qpos": 1, "joint_pos": 6
 AUX_HEADS = {"none": 0, "grasp_place": 6}
 
 
+def reject_unknown_keys(cls, d: dict[str, Any], what: str) -> None:
+    """Raise ValueError naming the keys of ``d`` that are not fields of the dataclass ``cls``
+    (the check of every config ``from_dict``; ``what`` names the config in the message)."""
+    unknown = set(d) - {f.name for f in fields(cls)}
+    if unknown:
+        raise ValueError(f"unknown {what} keys: {sorted(unknown)}")
+
+
 @dataclass(frozen=True)
 class PolicyConfig:
     """Everything that fixes the policy's parameters and its sampling procedure."""
@@ -112,10 +120,7 @@ class PolicyConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "PolicyConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"unknown policy config keys: {sorted(unknown)}")
+        reject_unknown_keys(cls, d, "policy config")
         d = dict(d)
         if "vision_channels" in d:
             d["vision_channels"] = tuple(d["vision_channels"])

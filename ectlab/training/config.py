@@ -1,10 +1,10 @@
 """Training configuration (a frozen dataclass; JSON round-trip via to_dict / from_dict)."""
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
-from ..policy.config import PolicyConfig
+from ..policy.config import PolicyConfig, reject_unknown_keys
 
 MODES = ("standard", "ect_data", "ect_loss", "original_ect_loss")
 PAIRED_MODES = ("ect_loss", "original_ect_loss")   # modes trained with the ECT pair loss
@@ -108,10 +108,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"unknown training config keys: {sorted(unknown)}")
+        reject_unknown_keys(cls, d, "training config")
         d = dict(d)
         if "policy" in d and isinstance(d["policy"], dict):
             d["policy"] = PolicyConfig.from_dict(d["policy"])
