@@ -170,19 +170,17 @@ def _job_blocks(log: str, rule: str) -> list[dict[str, str]]:
     return blocks
 
 
-def _kill_during(cwd: Path, rule: str, delay: float = 1.5, hold: str | None = None, ready=None,
-                 timeout: float = 1800, targets: tuple[str, ...] = ("all",)) -> tuple[str, dict[str, str]]:
+def _kill_during(cwd: Path, rule: str, hold: str, ready=None, timeout: float = 1800,
+                 targets: tuple[str, ...] = ("all",)) -> tuple[str, dict[str, str]]:
     """Start ``snakemake -j2 <targets>`` on the smoke config and SIGKILL the whole process group
-    (Snakemake and every job) while a job of ``rule`` runs.  Without ``hold``: ``delay``
-    seconds after Snakemake launches the job.  With ``hold`` (``<rule>:<point>`` of
+    (Snakemake and every job) while a job of ``rule`` holds at ``hold`` (``<rule>:<point>`` of
     :func:`ectlab.run.job.fault_hold`, set in ``ECTLAB_FAULT_HOLD`` for this run only): once the
     job's log says it holds there and ``ready(job)`` (if given) is true, e.g. its checkpoint
     file exists.  Returns the log up to the kill and the killed job's block
     (:func:`_job_blocks`)."""
     env = dict(os.environ)
     env.pop("MUJOCO_GL", None)
-    if hold:
-        env["ECTLAB_FAULT_HOLD"] = hold
+    env["ECTLAB_FAULT_HOLD"] = hold
     proc = subprocess.Popen([SNAKEMAKE, "-j2", *targets, "--configfile", "config/smoke.yaml"], cwd=cwd, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     lines: list[str] = []
@@ -192,26 +190,18 @@ def _kill_during(cwd: Path, rule: str, delay: float = 1.5, hold: str | None = No
             lines.append(line)
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
-    t0, job, seen = time.time(), None, None
+    t0, job = time.time(), None
     try:
         while job is None:
             assert time.time() - t0 < timeout, f"no {rule} job reached its kill point:\n{''.join(lines)[-3000:]}"
             if proc.poll() is not None and not reader.is_alive():
                 raise AssertionError(f"the run ended before a {rule} job was killed:\n{''.join(lines)[-3000:]}")
-            blocks = _job_blocks("".join(lines), rule)
-            if not hold:
-                if blocks:
-                    if seen is None:
-                        seen = time.time()
-                    elif time.time() - seen >= delay:
-                        job = blocks[0]
-            else:
-                for b in blocks:
-                    lp = cwd / b.get("log", "no log")
-                    if (lp.is_file() and "ECTLAB_FAULT_HOLD: holding at" in lp.read_text(errors="replace")
-                            and (ready is None or ready(b))):
-                        job = b
-                        break
+            for b in _job_blocks("".join(lines), rule):
+                lp = cwd / b.get("log", "no log")
+                if (lp.is_file() and "ECTLAB_FAULT_HOLD: holding at" in lp.read_text(errors="replace")
+                        and (ready is None or ready(b))):
+                    job = b
+                    break
             time.sleep(0.2)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
@@ -274,11 +264,12 @@ def test_kill9_during_counterparts_training_and_evaluation_is_survived(smoke_run
     """kill -9 of Snakemake and all its jobs, in a copy of the finished smoke run (results
     and Snakemake's metadata, modification times kept) in which one job is undone at a time
     (its outputs, log and, for training, its work directory removed) and run on its own:
-    a counterpart replay (killed 1.5 s in), the prefix ECT-loss training job once it has
-    written its first checkpoint (update 2 of 4; the job holds there, ECTLAB_FAULT_HOLD),
-    and an evaluation once it has rolled out its first episode.  After each kill and
-    `snakemake --unlock`: the killed job itself is planned again by a dry run of ``all``
-    (its outputs, not just some job of the rule); a killed evaluation left no records; the
+    a counterpart construction once it has replayed its first counterpart, the prefix
+    ECT-loss training job once it has written its first checkpoint (update 2 of 4), and an
+    evaluation once it has rolled out its first episode (each job holds there,
+    ECTLAB_FAULT_HOLD).  After each kill and `snakemake --unlock`: the killed job itself is
+    planned again by a dry run of ``all`` (its outputs, not just some job of the rule); a
+    killed counterparts or evaluation job left no outputs; the
     killed job, rerun on its own, resumes where it can (training: from its checkpoint, as
     its log says) and writes outputs byte-identical to the uninterrupted smoke run's (a
     checkpoint: identical content, :func:`_same_output`).  A plain `snakemake -j2 all` then
@@ -289,7 +280,7 @@ def test_kill9_during_counterparts_training_and_evaluation_is_survived(smoke_run
     plan = _run(d, "-n", "all", "--configfile", "config/smoke.yaml")
     assert "Nothing to be done" in plan.stdout + plan.stderr, (plan.stdout + plan.stderr)[-3000:]
     for rule, hold, ready, wildcards in (
-            ("counterparts", None, None, {}),
+            ("counterparts", "counterparts:counterparts_replay", None, {}),
             ("train", "train:train_checkpoint", lambda job: (d / _train_work_dir(job) / "policy.pt").is_file(),
              {"arch": "prefix", "method": "ect_loss"}),
             ("evaluate", "evaluate:evaluate_episode", None, {"arch": "prefix", "method": "standard", "scale": "100"})):
@@ -305,8 +296,9 @@ def test_kill9_during_counterparts_training_and_evaluation_is_survived(smoke_run
         if rule == "train":
             ckpt = torch.load(d / _train_work_dir(job) / "policy.pt", map_location="cpu", weights_only=True)
             assert ckpt["step"] == 2, ckpt["step"]            # smoke: 4 updates, a checkpoint every 2
+        if rule in ("counterparts", "evaluate"):
+            assert not any((d / p).exists() for p in outputs), f"a killed {rule} job left outputs"
         if rule == "evaluate":
-            assert not any((d / p).exists() for p in outputs), "a killed evaluation left records"
             assert not list((d / Path(outputs[0]).parent).glob("*.partial")), "a killed evaluation left a partial file"
         assert _run(d, "--unlock", "--configfile", "config/smoke.yaml").returncode == 0
         planned = _planned_outputs(d, rule)

@@ -36,6 +36,7 @@ from .demos import EpisodeRecorder, write_demo
 from ..io import demo_names, load_scene, open_demo_file
 from .expert import replay_path
 from ..run.progress import Progress
+from ..run.job import fault_hold
 from ..sim.env import POS_SCALE, ManipulationEnv
 from ..tasks.predicates import goal_status
 from ..tasks.spec import WORKSPACE_X, WORKSPACE_Y, scene_to_dict
@@ -170,12 +171,17 @@ def build_counterparts(demo_path: str, out_path: str, pairs_path: str, summary_p
         shared = ManipulationEnv(load_scene(src["data"][names[0]]), image_size, control_hz,
                                  physics_dt, render=True) if names else None
         bar = Progress(f"counterparts {suite}/{task}", total=len(names) * len(transforms), unit="replay")
+        replays = 0
         for name in names:
             g = src["data"][name]
             src_actions = g["actions"][()]
             cap = replay_step_cap(len(src_actions), step_factor, step_margin)
             support.append(("original", float(np.mean(src_actions[:10, 1]))))
             for t in bar.wrap(transforms):
+                if replays == 1:        # the kill -9 test's point: a replay done, nothing written yet
+                    fault_hold("counterparts_replay",
+                               f"1 of {len(names) * len(transforms)} replays done, no output written")
+                replays += 1
                 counts[t.name]["attempted"] += 1
                 try:
                     ok, rec, scene, info = replay_counterpart(g, t, goals, image_size, control_hz, physics_dt,

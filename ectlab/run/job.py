@@ -34,7 +34,8 @@ Usage -- the first statement of a rule script, before anything heavy is imported
    job of ``<rule>`` only, if given: the rule :func:`job` was called for) prints
    ``ECTLAB_FAULT_HOLD: holding at <point> ...`` and waits there to be killed, so a test can
    kill it in a known state (a checkpoint written, an evaluation half done) instead of after
-   a guessed delay.  Points: ``train_checkpoint`` (after the first intermediate
+   a guessed delay.  Points: ``counterparts_replay`` (after the first counterpart replay,
+   before any output is written), ``train_checkpoint`` (after the first intermediate
    checkpoint), ``evaluate_episode`` (after the first episode of a rollout, before any
    record is written).  Unset, nothing changes.
 
@@ -126,7 +127,7 @@ _RULE: str | None = None     # the rule of the job this process runs (set by job
 
 #: the environment variable naming the fault-hold points (module docstring, item 5)
 HOLD_ENV = "ECTLAB_FAULT_HOLD"
-HOLD_POINTS = ("train_checkpoint", "evaluate_episode")
+HOLD_POINTS = ("counterparts_replay", "train_checkpoint", "evaluate_episode")
 
 
 def fault_hold(point: str, what: str) -> None:
