@@ -42,3 +42,15 @@ def require_snakemake() -> str:
                         pytrace=False)
         pytest.skip(where)
     return exe
+
+
+#: modules that start the longest chains of work (the end-to-end smoke run, then the tests
+#: that reuse it); run first, so that under pytest-xdist a worker starts them at once and the
+#: other modules fill the other cores meanwhile
+FIRST = ("test_end_to_end",)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Move the :data:`FIRST` modules' tests to the front (a stable sort: every other test keeps
+    its order)."""
+    items.sort(key=lambda item: 0 if getattr(item.module, "__name__", "") in FIRST else 1)

@@ -210,9 +210,9 @@ def _kill_during(cwd: Path, rule: str, hold: str, ready=None, timeout: float = 1
     return "".join(lines), job
 
 
-def _planned_outputs(cwd: Path, rule: str) -> set[str]:
-    """Every output path of the ``rule`` jobs a dry run of ``all`` plans."""
-    plan = _run(cwd, "-n", "all", "--configfile", "config/smoke.yaml")
+def _planned_outputs(cwd: Path, rule: str, targets: tuple[str, ...] = ("all",)) -> set[str]:
+    """Every output path of the ``rule`` jobs a dry run of ``targets`` plans."""
+    plan = _run(cwd, "-n", *targets, "--configfile", "config/smoke.yaml")
     out = plan.stdout + plan.stderr
     assert plan.returncode == 0, out[-3000:]
     return {p.strip() for b in _job_blocks(out, rule) for p in b.get("output", "").split(",") if p.strip()}
@@ -268,8 +268,9 @@ def test_kill9_during_counterparts_training_and_evaluation_is_survived(smoke_run
     ECT-loss training job once it has written its first checkpoint (update 2 of 4), and an
     evaluation once it has rolled out its first episode (each job holds there,
     ECTLAB_FAULT_HOLD).  After each kill and `snakemake --unlock`: the killed job itself is
-    planned again by a dry run of ``all`` (its outputs, not just some job of the rule); a
-    killed counterparts or evaluation job left no outputs; the
+    planned again by a dry run of its outputs (not taken as done; a dry run of ``all`` would
+    not plan it, since the copy already holds everything downstream of it); a killed
+    counterparts or evaluation job left no outputs; the
     killed job, rerun on its own, resumes where it can (training: from its checkpoint, as
     its log says) and writes outputs byte-identical to the uninterrupted smoke run's (a
     checkpoint: identical content, :func:`_same_output`).  A plain `snakemake -j2 all` then
@@ -301,7 +302,7 @@ def test_kill9_during_counterparts_training_and_evaluation_is_survived(smoke_run
         if rule == "evaluate":
             assert not list((d / Path(outputs[0]).parent).glob("*.partial")), "a killed evaluation left a partial file"
         assert _run(d, "--unlock", "--configfile", "config/smoke.yaml").returncode == 0
-        planned = _planned_outputs(d, rule)
+        planned = _planned_outputs(d, rule, tuple(outputs))
         assert set(outputs) <= planned, f"the killed {rule} job is not planned again: {outputs} vs {sorted(planned)}"
         res = _run(d, "-j2", *outputs, "--configfile", "config/smoke.yaml")     # the killed job, on its own
         assert res.returncode == 0, (res.stdout + res.stderr)[-4000:]
