@@ -1,4 +1,4 @@
-"""ectlab.run.profile / bench/run_profile.py on a synthetic Snakemake log and benchmark
+"""ectlab.run.profile, ectlab.run.runlog / bench/run_profile.py on a synthetic Snakemake log and benchmark
 files: stage sums, utilisation per time bin, the critical path, failed and unfinished jobs,
 and the benchmark-path -> rule table against the workflow's own `benchmark:` directives."""
 from __future__ import annotations
@@ -11,6 +11,7 @@ from datetime import datetime, timedelta
 import pytest
 
 from ectlab.run import profile as RP
+from ectlab.run import runlog as RL
 
 T0 = datetime(2026, 12, 17, 6, 0, 0)
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -101,7 +102,7 @@ def chain_run(tmp_path):
 
 def test_parse_log_reads_jobs_times_files_and_cores(chain_run):
     _, log = chain_run
-    run = RP.parse_log(log)
+    run = RL.parse_log(log)
     assert run.cores == 2
     assert sorted(run.jobs) == [1, 2, 3, 4]
     a, b, c, d = (run.jobs[i] for i in (1, 2, 3, 4))
@@ -117,7 +118,7 @@ def test_parse_log_reads_jobs_times_files_and_cores(chain_run):
 
 def test_critical_path_is_the_dependent_chain(chain_run):
     _, log = chain_run
-    total, chain = RP.critical_path(RP.parse_log(log))
+    total, chain = RP.critical_path(RL.parse_log(log))
     assert [j.jobid for j in chain] == [1, 2, 3]
     assert total == 480.0  # 60 + 120 + 300 s, longer than D (200 s) on its own
 
@@ -135,8 +136,8 @@ def test_two_overlapping_minute_jobs_fill_two_cores(tmp_path):
     log = write_log(tmp_path, events, total=3)
     write_bench(tmp_path, B_A, 59.0, 60.0)
     write_bench(tmp_path, B_B, 59.0, 30.0)
-    run = RP.parse_log(log)
-    bench = RP.read_benchmarks(str(tmp_path))
+    run = RL.parse_log(log)
+    bench = RL.read_benchmarks(str(tmp_path))
     bins, overall = RP.utilisation(run, bin_s=60, bench=bench)
     assert [b.start_s for b in bins] == [0.0, 60.0]
     assert bins[0].slots == pytest.approx(1.0)  # two 60 s jobs on 2 cores: 100%
@@ -158,7 +159,7 @@ def test_threads_occupy_slots_and_window(tmp_path):
         rule_block(100, "labels", 2, outputs=["x"]),
         finished(200, "labels", 2, 2, 2),
     ]
-    run = RP.parse_log(write_log(tmp_path, events, total=2))
+    run = RL.parse_log(write_log(tmp_path, events, total=2))
     assert run.jobs[1].threads == 2
     bins, overall = RP.utilisation(run, bin_s=100)
     assert [b.slots for b in bins] == [pytest.approx(1.0), pytest.approx(0.5)]
@@ -176,7 +177,7 @@ def test_failed_and_unfinished_jobs(tmp_path):
          "    output: a"],
         [stamp(90), "Will exit after finishing currently running jobs (scheduler)."],
     ]
-    run = RP.parse_log(write_log(tmp_path, events, total=2))
+    run = RL.parse_log(write_log(tmp_path, events, total=2))
     assert run.jobs[1].status == "failed" and run.jobs[1].wall_s == 30.0
     assert run.jobs[2].status == "running" and run.jobs[2].end is None
     bins, overall = RP.utilisation(run, bin_s=90)
@@ -189,7 +190,7 @@ def test_failed_and_unfinished_jobs(tmp_path):
 
 def test_stage_tables_from_benchmarks_and_log(chain_run):
     tmp_path, log = chain_run
-    bench = RP.read_benchmarks(str(tmp_path))
+    bench = RL.read_benchmarks(str(tmp_path))
     assert set(bench) == {B_A, B_B, B_C}
     rows = RP.stage_table(RP.records_from_benchmarks(bench))
     assert rows["data"].jobs == 2
@@ -197,7 +198,7 @@ def test_stage_tables_from_benchmarks_and_log(chain_run):
     assert rows["data"].cpu_s == pytest.approx(120.0)
     assert rows["training"].jobs == 1 and rows["training"].cpu_s == pytest.approx(600.0)
     # the log adds eval_episodes (no benchmark): its wall from the log, no CPU
-    rows = RP.stage_table(RP.records_from_log(RP.parse_log(log), bench))
+    rows = RP.stage_table(RP.records_from_log(RL.parse_log(log), bench))
     assert rows["data"].jobs == 3 and rows["data"].no_cpu == 1
     assert rows["data"].wall_s == pytest.approx(58.5 + 119.0 + 200.0)
     assert rows["training"].wall_s == pytest.approx(299.0)

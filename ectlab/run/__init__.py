@@ -7,7 +7,8 @@ a stage of its own.
 * :mod:`.provenance` -- the installed environment as a lock, and its hash;
 * :mod:`.code_digest` -- code-aware reruns: the digest of the ``ectlab`` modules a rule
   script imports (``python -m ectlab.run.code_digest``);
-* :mod:`.profile` -- the measured profile of a Snakemake run (``bench/run_profile.py``).
+* :mod:`.profile` -- the measured profile of a Snakemake run (``bench/run_profile.py``), on
+  :mod:`.runlog`, which reads the benchmark files and the Snakemake log.
 
 Nothing is imported here: a rule script's first statement imports :mod:`.job` before
 anything heavy, and its code digest holds only the modules it imports.
