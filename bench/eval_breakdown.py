@@ -126,7 +126,7 @@ def patched(prof: Profiler, policy):
 def load(checkpoint: str, embeddings: str, seed: int = 0):
     from ectlab.eval.pipeline import _embedding_table
     from ectlab.eval.rollout import FlowPolicyAdapter, load_policy_checked
-    from ectlab.training.train import load_policy
+    from ectlab.training.checkpoint import load_policy
     pol = load_policy_checked(checkpoint, lambda p: load_policy(p, use_ema=True))
     return FlowPolicyAdapter(pol, embeddings=_embedding_table(embeddings), seed=seed)
 

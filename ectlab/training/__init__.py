@@ -21,7 +21,8 @@ from .samplers import IndependentSampler, PairSampler, aligned_timestep, read_pa
 from .natural_pairs import build_natural_pairs, linear_time_warp, write_natural_pairs
 from .subsets import nested_subsets
 from .checkpoint import load_checkpoint, load_policy, save_checkpoint
-from .train import EMA, TrainingData, build_training_data, lr_factor, train, train_step
+from .data import TrainingData, build_training_data
+from .train import EMA, lr_factor, train, train_step
 
 __all__ = ["random_shift", "MODES", "PAIRED_MODES", "TrainConfig", "debug_config", "DemoDataset", "DemoInfo",
            "batch_to", "LossOutput", "ect_pair_loss", "standard_loss", "IndependentSampler", "PairSampler",
