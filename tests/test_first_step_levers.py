@@ -355,3 +355,16 @@ def test_recipe_studies_never_score_swap_or_task():
     for cell in ("swap", "task"):
         with pytest.raises(ValueError, match="never"):
             eval_id("unused.pt", {}, cell=cell)
+
+
+def test_construction_diagnostic_recipes_train_one_construction_and_score_nuisance_cells():
+    """The Spatial per-construction diagnostic (paper tab. object_transform_diagnostics): each
+    recipe is the adopted recipe with one construction's counterparts, scored on ID, Sem, Obj."""
+    from ectlab.studies.recipe import RECIPES, STUDY_CELLS
+    base = RECIPES["fs_aux_early5"]
+    for t in ("mirror_x", "mirror_y", "mirror_xy"):
+        rec = RECIPES[f"fs_aux_early5_only_{t}"]
+        assert rec["train"] == {**base["train"], "pair_transforms": [t]} and rec["policy"] == base["policy"]
+        assert set(rec["eval_cells"]) == {"sem", "obj"} <= set(STUDY_CELLS)
+    allm = RECIPES["fs_aux_early5_all_mirrors"]
+    assert "pair_transforms" not in allm["train"] and allm["train"] == base["train"]

@@ -128,6 +128,14 @@ FIRST_STEP_RECIPES.update({f"{k}_paper_inputs": paper_inputs(FIRST_STEP_RECIPES[
 for _k, _tr in (("pairs_balanced", {"pair_sampling": "balanced"}), ("pairs_mean", {"pair_reduction": "mean"})):
     _b = FIRST_STEP_RECIPES["fs_aux_early5"]
     FIRST_STEP_RECIPES[f"fs_aux_early5_{_k}"] = {**_b, "train": {**_b["train"], **_tr}}
+# The paper's per-suite construction diagnostic (App. F, tab. object_transform_diagnostics) on
+# Spatial: the adopted recipe trained with one construction's counterparts alone (method
+# ect_data, protocol "spatial"), scored on ID and the nuisance cells Sem and Obj
+for _t in ("mirror_x", "mirror_y", "mirror_xy"):
+    _b = FIRST_STEP_RECIPES["fs_aux_early5"]
+    FIRST_STEP_RECIPES[f"fs_aux_early5_only_{_t}"] = {**_b, "train": {**_b["train"], "pair_transforms": [_t]},
+                                                      "eval_cells": ("sem", "obj")}
+FIRST_STEP_RECIPES["fs_aux_early5_all_mirrors"] = {**FIRST_STEP_RECIPES["fs_aux_early5"], "eval_cells": ("sem", "obj")}
 RECIPES.update(FIRST_STEP_RECIPES)
 
 
