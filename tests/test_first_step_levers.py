@@ -368,3 +368,13 @@ def test_construction_diagnostic_recipes_train_one_construction_and_score_nuisan
         assert set(rec["eval_cells"]) == {"sem", "obj"} <= set(STUDY_CELLS)
     allm = RECIPES["fs_aux_early5_all_mirrors"]
     assert "pair_transforms" not in allm["train"] and allm["train"] == base["train"]
+
+
+def test_study_table_shows_the_nuisance_cells_of_a_run():
+    from ectlab.studies.recipe import study_table
+    res = {"recipe": "r", "arch": "prefix", "method": "ect_loss", "seed": 0, "steps": 10, "cpu_minutes_train": 1.0,
+           "id": {"spatial": {"n": 20, "successes": 15}},
+           "cells": {"sem": {"spatial": {"n": 12, "successes": 9}}, "obj": {"spatial": {"n": 12, "successes": 4}}}}
+    row = study_table([res]).iloc[0]
+    assert (row["id_spatial"], row["sem_spatial"], row["obj_spatial"]) == ("15/20", "9/12", "4/12")
+    assert row["id_pooled"] == 0.75
