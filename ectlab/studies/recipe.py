@@ -333,8 +333,9 @@ def study_table(results: Sequence[dict], alpha: float = 0.05):
                "steps": r["steps"], "cpu_min": r["cpu_minutes_train"]}
         for suite, s in r["id"].items():
             row[f"id_{suite}"] = f"{s['successes']}/{s['n']}"
-        for cell, per_suite in sorted((r.get("cells") or {}).items()):   # nuisance cells (eval_cells)
-            for suite, s in per_suite.items():
+        cells = r.get("cells") or {}
+        for cell in [c for c in STUDY_CELLS if c in cells]:    # nuisance cells (eval_cells), in cell order
+            for suite, s in cells[cell].items():
                 row[f"{cell}_{suite}"] = f"{s['successes']}/{s['n']}"
         row.update({"id_pooled": round(k / max(n, 1), 3), "id_ci": f"[{lo:.2f}, {hi:.2f}]",
                     "heldout_loss": _r(v.get("heldout_loss")), "chunk_mse": _r(v.get("chunk_mse"), 4),
