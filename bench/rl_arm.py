@@ -3,6 +3,7 @@
     python bench/rl_arm.py --policy results/models/prefix/standard/s100/seed0/policy.pt \
         [--config config/config.yaml] [--embeddings results/language/embeddings.npz] \
         [--work results/work/rl_bench/NAME] [--updates N] [--evaluate --model prefix,standard,0]
+    python bench/rl_arm.py --start --policy ... --work WORK_START   # the paired start curve
     python bench/rl_arm.py --table OUT WORK [WORK ...]
 
 Runs :func:`ectlab.rl.pipeline.rl_job` with the parameters the `rl_train` rule passes
@@ -11,6 +12,11 @@ tasks, the reserved stored-episode indices) on any imitation checkpoint, e.g. on
 first-step study's models, and prints the process CPU time, the wall time and the
 training-time success per update. Resumable: a rerun with the same arguments continues at
 the last update boundary (``--updates`` stops earlier; a later call goes on).
+
+``--start`` runs the `rl_start_curve` rule's job instead (:func:`ectlab.rl.pipeline.rl_start_job`):
+the frozen start on every update's episodes, into ``WORK/start_curve.csv``, the paired
+baseline of a PPO run made with the same arguments; it skips the optimisation an
+``--set lr=0 --set value_lr=0`` PPO run would spend (the rows are the same).
 
 ``--evaluate`` then rolls the start and the RL model out on every cell of the stored
 episodes (the `evaluate` rule's settings) into ``WORK/eval/{before,after}/{suite}.parquet``;
@@ -55,6 +61,7 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default rl.threads)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override an rl: key (YAML value), e.g. --set lr=5e-6; the config is validated again")
+    ap.add_argument("--start", action="store_true", help="the frozen start's paired curve instead of PPO")
     ap.add_argument("--evaluate", action="store_true", help="evaluate start and RL model on every cell")
     ap.add_argument("--model", default=None, help="arch,method,seed of the start model (the tables' labels)")
     ap.add_argument("--table", nargs="+", metavar=("OUT", "WORK"), help="write tab. pirl and the curves of WORK dirs")
@@ -91,6 +98,18 @@ def main(argv=None) -> int:
         arch, method, seed = a.model.split(",")
         info = {"arch": arch, "method": method, "scale": int(cfg["rl"]["scale"]), "seed": int(seed)}
     t0, c0 = time.perf_counter(), time.process_time()
+    if a.start:
+        if a.evaluate:
+            ap.error("--start and --evaluate do not go together")
+        from ectlab.rl.pipeline import rl_start_job
+
+        rows = rl_start_job(start_policy=a.policy, embeddings=a.embeddings, work_dir=str(work), output=None,
+                            threads=a.threads or cfg["rl"]["threads"], max_updates=a.updates, **p)
+        print(json.dumps({"rows": len(rows), "wall_s": round(time.perf_counter() - t0, 1),
+                          "cpu_s_this_call": round(time.process_time() - c0, 1)}))
+        for r in rows:
+            print(f"{r['update']}\t{r['successes']}/{r['episodes']}\t{float(r['cpu_seconds']):.0f} CPU-s")
+        return 0
     meta_path = work / "config.json"
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
     if meta.get("summary", {}).get("finished") and (work / "policy.pt").exists():

@@ -403,6 +403,21 @@ def test_start_curve_is_the_frozen_start_on_the_same_episodes_and_resumes(tmp_pa
     assert seen == [0, 1, 2, 3]
 
 
+def test_start_curve_stops_at_max_updates_and_a_later_call_goes_on(tmp_path):
+    from ectlab.rl.loop import run_start_curve
+    cfg = RLConfig(n_envs=16, updates=3, ppo_epochs=2, minibatch=16, lr=1e-3, noise_scale=0.2)
+    env = SignMDP(n_envs=16, horizon=2)
+    start = agent_for(toy_policy(0), noise_scale=0.2)
+    full = run_start_curve(start, env, cfg, tmp_path / "full", log=None)
+    seen = []
+    counting = lambda agent, u: (seen.append(u), env(agent, u))[1]   # noqa: E731
+    part = run_start_curve(start, counting, cfg, tmp_path / "s", log=None, max_updates=2)
+    assert seen == [0, 1] and len(part) == 2
+    rest = run_start_curve(start, counting, cfg, tmp_path / "s", log=None)
+    assert seen == [0, 1, 2, 3]
+    assert [r["outcomes"] for r in rest] == [r["outcomes"] for r in full]
+
+
 def _curve_file(path, outcomes: list[str]) -> str:
     rows = [{"update": u, "episodes": len(o), "successes": o.count("1"), "success_rate": o.count("1") / len(o),
              "outcomes": o} for u, o in enumerate(outcomes)]

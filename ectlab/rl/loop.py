@@ -215,7 +215,8 @@ def rollout_settings(cfg: RLConfig) -> dict:
 
 @torch.no_grad()
 def run_start_curve(agent: FlowActorCritic, collect: Collector, cfg: RLConfig, out_dir: str | os.PathLike, *,
-                    start_info: dict | None = None, log: Callable[[str], None] | None = print) -> list[dict]:
+                    start_info: dict | None = None, log: Callable[[str], None] | None = print,
+                    max_updates: int | None = None) -> list[dict]:
     """The paired baseline of an RL curve: the *unchanged* start policy rolled out on every
     update's episodes (``collect(agent, u)`` for u = 0 .. updates - 1, and ``updates`` with
     ``cfg.final_rollout``), i.e. the same scenes and the same chain noise as :func:`run_ppo`
@@ -223,7 +224,8 @@ def run_start_curve(agent: FlowActorCritic, collect: Collector, cfg: RLConfig, o
     (row 0 is the same rollout in both).  Writes ``out_dir/start_curve.csv`` (the curve's
     fields, no optimisation statistics) after every update, with its settings
     (:func:`rollout_settings`) and ``start_info`` in ``start_curve.json``; a rerun keeps the
-    rows of a partial file made under the same settings and start, and goes on from there."""
+    rows of a partial file made under the same settings and start, and goes on from there.
+    ``max_updates``: stop once that many rows are on file (a later call goes on)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     meta = {"format": FORMAT, "settings": rollout_settings(cfg), "start": dict(start_info or {})}
@@ -243,8 +245,9 @@ def run_start_curve(agent: FlowActorCritic, collect: Collector, cfg: RLConfig, o
         with atomic_path(meta_path) as tmp:
             tmp.write_text(json.dumps(meta, indent=2, sort_keys=True))
     last = cfg.updates if cfg.final_rollout else cfg.updates - 1
+    stop = last + 1 if max_updates is None else min(last + 1, int(max_updates))
     agent.eval()
-    for u in range(len(rows), last + 1):
+    for u in range(len(rows), stop):
         t0, c0 = time.perf_counter(), time.process_time()
         st = collect(agent, u).stats
         rows.append({"update": u, "episodes": int(st.get("episodes", 0)), "successes": int(st.get("successes", 0)),

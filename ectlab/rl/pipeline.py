@@ -68,19 +68,22 @@ def _setup(start_policy, embeddings, rl, tasks, master_seed, image_size, control
 
 def rl_start_job(*, start_policy: str, embeddings, rl: dict, tasks: list, master_seed: int, image_size: int,
                  control_hz: float, physics_dt: float, reserved: int, work_dir: str, output: str,
-                 threads: int = 1) -> list[dict]:
+                 threads: int = 1, max_updates: int | None = None) -> list[dict]:
     """The paired baseline of one RL job: the frozen start policy on every update's episodes
     (:func:`ectlab.rl.loop.run_start_curve`), resumable in ``work_dir``; copies
-    ``start_curve.csv`` to ``output`` when complete.  Arguments as :func:`rl_job`."""
+    ``start_curve.csv`` to ``output`` when complete (``output`` None: not copied).
+    Arguments as :func:`rl_job`."""
     from .loop import START_CURVE, run_start_curve
     cfg, agent, _, _, collector, _, start_info = _setup(
         start_policy, embeddings, rl, tasks, master_seed, image_size, control_hz, physics_dt, reserved, threads)
     try:
-        rows = run_start_curve(agent, collector, cfg, work_dir, start_info=start_info)
+        rows = run_start_curve(agent, collector, cfg, work_dir, start_info=start_info, max_updates=max_updates)
     finally:
         collector.close()
-    Path(output).parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(Path(work_dir) / START_CURVE, output)
+    complete = len(rows) == (cfg.updates + 1 if cfg.final_rollout else cfg.updates)
+    if output is not None and complete:
+        Path(output).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(Path(work_dir) / START_CURVE, output)
     return rows
 
 
