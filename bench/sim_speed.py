@@ -7,7 +7,10 @@ Prints, for one scene of each suite:
            control step, driven directly through MuJoCo, per second;
   ratio    env time / raw time (target <= 1.25: the env adds at most 25%).
 Env and raw runs alternate, and the best of ``--rounds`` is reported for each.
-Then the estimated time to generate the default demonstrations.
+Then the estimated time to generate the default demonstrations, and the cost of setting
+up rendering for a new scene (a renderer for its model and the first frame):
+``mujoco.Renderer`` (a GL context per renderer) against ectlab's
+``SharedContextRenderer`` (one GL context per thread), with their ratio.
 
 Usage:  python bench/sim_speed.py [--steps 300] [--image-size 64]
 """
@@ -60,6 +63,24 @@ def bench_raw(scene, steps: int, size: int) -> float:
     return steps / dt
 
 
+def bench_setup(scenes, size: int) -> tuple[float, float]:
+    """CPU-ms per scene to make a renderer and draw its first frame: (mujoco.Renderer, shared)."""
+    from ectlab.sim.render import SharedContextRenderer
+    envs = [ManipulationEnv(s, image_size=size, render=False) for s in scenes]
+    for e in envs:
+        e.reset()
+    out = []
+    for make in (lambda m: mujoco.Renderer(m, size, size), lambda m: SharedContextRenderer(m, size, size)):
+        c = time.process_time()
+        for e in envs:
+            r = make(e.model)
+            r.update_scene(e.data, AGENT_CAMERA)
+            r.render()
+            r.close()
+        out.append((time.process_time() - c) / len(envs) * 1e3)
+    return out[0], out[1]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=300)
@@ -85,6 +106,12 @@ def main() -> None:
     rate = float(np.mean(env_rates))
     print(f"default demos (~{steps} steps): ~{steps / rate / 60:.1f} min on one core, "
           f"~{steps / rate / 120:.1f} min with -j2 (expert planning and HDF5 writing excluded)")
+    scenes = [sample_scene(spec, np.random.default_rng(i)) for suite in SUITES for i, spec in
+              enumerate(load_suite(suite)[:4])]
+    bench_setup(scenes[:1], args.image_size)          # the thread's shared context, made once
+    base, shared = bench_setup(scenes, args.image_size)
+    print(f"rendering set-up per new scene ({len(scenes)} scenes), CPU-ms: mujoco.Renderer {base:.1f}, "
+          f"SharedContextRenderer {shared:.1f}, ratio {base / shared:.1f}x")
 
 
 if __name__ == "__main__":

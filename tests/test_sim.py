@@ -110,3 +110,42 @@ def test_step_without_observation_is_the_same_step():
         assert b_env.step(act, observe=False) is None
     assert np.array_equal(a_env.get_state(), b_env.get_state())
     assert all(np.array_equal(v, b_env.observe()[k]) for k, v in a_env.observe().items())
+
+
+def test_shared_context_renderer_draws_what_mujoco_renderer_draws():
+    """Several models' renderers alive in the one shared GL context, interleaved, each
+    frame byte-identical to ``mujoco.Renderer``'s; closing one leaves the others drawing."""
+    import mujoco
+
+    from ectlab.sim.render import SharedContextRenderer
+    from ectlab.sim.scene import AGENT_CAMERA, WRIST_CAMERA
+    look = assets.Appearance(color="blue", scale=1.1, texture="checker")
+    scenes = [_scene(), Scene(fixtures=(), objects=(PlacedObject("cube", "cube", (0.0, 0.05), appearance=look),)),
+              _scene()]
+    envs = [ManipulationEnv(s, image_size=32, render=False) for s in scenes]
+    ref = [mujoco.Renderer(e.model, 32, 32) for e in envs]
+    new = [SharedContextRenderer(e.model, 32, 32) for e in envs]
+    frames = []
+    for step in range(2):
+        for e, a, b in zip(envs, ref, new):
+            if step == 0:
+                e.reset()
+            for cam in (AGENT_CAMERA, WRIST_CAMERA):
+                a.update_scene(e.data, camera=cam)
+                b.update_scene(e.data, cam)
+                want, got = a.render(), b.render()
+                assert got.dtype == np.uint8 and got.shape == (32, 32, 3)
+                np.testing.assert_array_equal(got, want)
+                frames.append(got)
+            e.step(np.array([0.5, -0.3, -0.2, 0, 0, 0.1, 0.5]))
+    assert not np.array_equal(frames[0], frames[2])      # the scenes differ, so do the frames
+    new[0].close()
+    new[1].update_scene(envs[1].data, AGENT_CAMERA)
+    ref[1].update_scene(envs[1].data, camera=AGENT_CAMERA)
+    np.testing.assert_array_equal(new[1].render(), ref[1].render())
+    with pytest.raises(RuntimeError, match="after close"):
+        new[0].render()
+    with pytest.raises(ValueError, match="does not exist"):
+        new[1].update_scene(envs[1].data, "no_such_camera")
+    for r in ref + new:
+        r.close()

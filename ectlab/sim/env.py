@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from . import robot
+from .render import SharedContextRenderer
 from .scene import AGENT_CAMERA, WRIST_CAMERA, Scene, build_model
 
 POS_SCALE = 0.02         # m per unit action per control step
@@ -216,9 +217,9 @@ class ManipulationEnv:
 
     def render(self, camera: str) -> np.ndarray:
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, self.image_size, self.image_size)
-        self._renderer.update_scene(self.data, camera=camera)
-        return self._renderer.render().copy()
+            self._renderer = SharedContextRenderer(self.model, self.image_size, self.image_size)
+        self._renderer.update_scene(self.data, camera)
+        return self._renderer.render()
 
     def observe(self) -> dict:
         obs = self.proprio()
