@@ -4,9 +4,10 @@ Rolls a trained checkpoint out on stored episodes with :func:`ectlab.eval.rollou
 (in this process, ``workers=0``) and attributes the wall time, exclusively (a timed call
 nested in another is charged to the inner one), to:
 
-  setup        building envs and renderers (``ManipulationEnv``, ``mujoco.Renderer``, GL
-               contexts) and moving a kept env to the next episode's scene (``set_scene``):
-               paid once per env slot and job, or once per episode
+  setup        building envs and renderers (``ManipulationEnv``, ``SharedContextRenderer``:
+               an MjrContext per model in the thread's one GL context) and moving a kept
+               env to the next episode's scene (``set_scene``): paid once per env slot and
+               job, or once per episode
   physics      ``mujoco.mj_step`` (the control substeps, and the reset's settling)
   render       ``ManipulationEnv.render`` (agent + wrist camera: update_scene, render, copy)
   controller   the rest of ``ManipulationEnv.step`` and ``set_state`` / ``reset``: the IK
@@ -23,7 +24,7 @@ The physical limit is physics + render: the raw ``mj_step`` and camera renders o
 steps. The ratio printed is episode cost / (physics + render); the issue's target is <= 1.5.
 
 Usage: python bench/eval_breakdown.py [--checkpoint DIR] [--episodes FILE] [--n 8]
-       [--n-envs 8] [--repeat 1]
+       [--n-envs 8] [--renderer shared|mujoco]
 """
 from __future__ import annotations
 
@@ -86,7 +87,7 @@ def patched(prof: Profiler, policy):
         setattr(obj, attr, prof.wrap(name, fn))
 
     sub(env_mod.mujoco, "mj_step", "physics")
-    sub(env_mod.mujoco, "Renderer", "setup")
+    sub(env_mod, "SharedContextRenderer", "setup")
     for a in ("__init__", "set_scene", "close"):
         sub(E, a, "setup")
     sub(R, "_env_for", "setup")
@@ -159,6 +160,23 @@ def report(label: str, t: dict, wall: float, n_eps: int, steps: int, real: float
     return steady / limit
 
 
+class MujocoRenderer:
+    """``mujoco.Renderer`` behind :class:`ectlab.sim.render.SharedContextRenderer`'s interface."""
+
+    def __init__(self, model, height: int, width: int):
+        import mujoco
+        self.r = mujoco.Renderer(model, height, width)
+
+    def update_scene(self, data, camera) -> None:
+        self.r.update_scene(data, camera=camera)
+
+    def render(self):
+        return self.r.render().copy()
+
+    def close(self) -> None:
+        self.r.close()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     root = "results"     # run from the repository root (or pass the paths)
@@ -173,8 +191,15 @@ def main() -> None:
     ap.add_argument("--json", default=None, help="also write the figures and a digest of the records here")
     ap.add_argument("--clock", choices=("cpu", "wall"), default="cpu",
                     help="cpu: this process's CPU time (default; robust to a busy machine); wall: perf_counter")
+    ap.add_argument("--renderer", choices=("shared", "mujoco"), default="shared",
+                    help="shared: ectlab's SharedContextRenderer (what the env uses); mujoco: a "
+                         "mujoco.Renderer (a GL context per env) in its place, the baseline")
     args = ap.parse_args()
     import torch
+
+    if args.renderer == "mujoco":
+        from ectlab.sim import env as env_mod
+        env_mod.SharedContextRenderer = MujocoRenderer
 
     from ectlab.eval.cells import load_episodes
     from ectlab.eval.rollout import RolloutConfig
