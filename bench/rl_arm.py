@@ -5,6 +5,7 @@
         [--work results/work/rl_bench/NAME] [--updates N] [--evaluate --model prefix,standard,0]
     python bench/rl_arm.py --start --policy ... --work WORK_START   # the paired start curve
     python bench/rl_arm.py --table OUT WORK [WORK ...]
+    python bench/rl_arm.py --paired WORK:START [WORK:START ...]   # training-time RL - start
 
 Runs :func:`ectlab.rl.pipeline.rl_job` with the parameters the `rl_train` rule passes
 (the config's `rl:` block, n_exec and settle steps resolved from `eval`, every suite's
@@ -21,7 +22,11 @@ baseline of a PPO run made with the same arguments; it skips the optimisation an
 ``--evaluate`` then rolls the start and the RL model out on every cell of the stored
 episodes (the `evaluate` rule's settings) into ``WORK/eval/{before,after}/{suite}.parquet``;
 ``--table`` writes the `rl_table` / `rl_curves` outputs (tab. pirl, the curves figure) of
-several such work directories into OUT.
+several such work directories into OUT. ``--paired`` prints the `rl_training` table (RL
+against the frozen start on the same episodes, the later half of the updates, paired
+Newcombe interval and McNemar test) of PPO work directories and their start-curve
+directories (``start_curve.csv`` from ``--start``, else the ``curve.csv`` of an lr = 0 run),
+over the updates both have so far, so unfinished runs can be compared.
 """
 from __future__ import annotations
 
@@ -65,9 +70,12 @@ def main(argv=None) -> int:
     ap.add_argument("--evaluate", action="store_true", help="evaluate start and RL model on every cell")
     ap.add_argument("--model", default=None, help="arch,method,seed of the start model (the tables' labels)")
     ap.add_argument("--table", nargs="+", metavar=("OUT", "WORK"), help="write tab. pirl and the curves of WORK dirs")
+    ap.add_argument("--paired", nargs="+", metavar="WORK:START", help="print RL - start on the same episodes")
     a = ap.parse_args(argv)
     if a.table:
         return table(a.table[0], a.table[1:], a.config)
+    if a.paired:
+        return paired(a.paired, a.config)
     if not a.policy:
         ap.error("--policy is required (except with --table)")
 
@@ -188,6 +196,48 @@ def table(out: str, works: list[str], config: str) -> int:
     curves = pirl.rl_curves_figure([str(Path(w, "curve.csv")) for w in works], models, o / "rl_curves.png",
                                    alpha=cfg["stats"]["alpha"])
     curves.to_csv(o / "rl_curves.csv", index=False)
+    return 0
+
+
+def paired(pairs: list[str], config: str) -> int:
+    """Print the `rl_training` table of ``WORK:START`` pairs over the updates both curves have."""
+    import tempfile
+
+    import pandas as pd
+
+    from ectlab.config import load_config
+    from ectlab.report.pirl import rl_training_table
+
+    cfg = load_config(config)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, pair in enumerate(pairs):
+            work, sep, start = pair.partition(":")
+            if not sep:
+                raise SystemExit(f"--paired {pair}: expected WORK:START")
+            sp = Path(start, "start_curve.csv")
+            sp = sp if sp.exists() else Path(start, "curve.csv")
+            cp = Path(work, "curve.csv")
+            for f in (cp, sp):
+                if not f.exists():
+                    raise SystemExit(f"--paired {pair}: {f} does not exist")
+            rl, st = (pd.read_csv(f, dtype={"outcomes": str}) for f in (cp, sp))
+            common = sorted(set(rl["update"]) & set(st["update"]))
+            if not common:
+                raise SystemExit(f"--paired {pair}: {cp} and {sp} have no update in common")
+            files = []
+            for name, df in (("rl", rl), ("start", st)):
+                f = Path(tmp, f"{i}_{name}.csv")
+                df[df["update"].isin(common)].to_csv(f, index=False)
+                files.append(str(f))
+            meta = Path(work, "config.json")
+            info = json.loads(meta.read_text()).get("model", {}) if meta.exists() else {}
+            model = (info.get("arch", "?"), info.get("method", Path(work).name), info.get("scale", 0),
+                     info.get("seed", 0))
+            t = rl_training_table([files[0]], [files[1]], [model], alpha=cfg["stats"]["alpha"])
+            t.insert(0, "work", Path(work).name)
+            rows.append(t)
+    print(pd.concat(rows).to_string(index=False))
     return 0
 
 
