@@ -21,8 +21,10 @@ baseline of a PPO run made with the same arguments; it skips the optimisation an
 
 ``--evaluate`` then rolls the start and the RL model out on every cell of the stored
 episodes (the `evaluate` rule's settings) into ``WORK/eval/{before,after}/{suite}.parquet``;
-``--table`` writes the `rl_table` / `rl_curves` outputs (tab. pirl, the curves figure) of
-several such work directories into OUT. ``--paired`` prints the `rl_training` table (RL
+``--partial`` lets ``--evaluate`` take an unfinished run: the checkpoint at its last finished
+update N, into ``WORK/eval_uN/`` (never ``WORK/eval/``, so it cannot pass for the finished
+model). ``--table`` writes the `rl_table` / `rl_curves` outputs (tab. pirl, the curves figure) of
+several such work directories into OUT (``--eval-dir eval_uN`` for partial evaluations). ``--paired`` prints the `rl_training` table (RL
 against the frozen start on the same episodes, the later half of the updates, paired
 Newcombe interval and McNemar test) of PPO work directories and their start-curve
 directories (``start_curve.csv`` from ``--start``, else the ``curve.csv`` of an lr = 0 run),
@@ -68,12 +70,15 @@ def main(argv=None) -> int:
                     help="override an rl: key (YAML value), e.g. --set lr=5e-6; the config is validated again")
     ap.add_argument("--start", action="store_true", help="the frozen start's paired curve instead of PPO")
     ap.add_argument("--evaluate", action="store_true", help="evaluate start and RL model on every cell")
+    ap.add_argument("--partial", action="store_true",
+                    help="with --evaluate: an unfinished run's checkpoint at its last update N, into WORK/eval_uN")
+    ap.add_argument("--eval-dir", default="eval", help="with --table: the evaluation subdirectory of each WORK")
     ap.add_argument("--model", default=None, help="arch,method,seed of the start model (the tables' labels)")
     ap.add_argument("--table", nargs="+", metavar=("OUT", "WORK"), help="write tab. pirl and the curves of WORK dirs")
     ap.add_argument("--paired", nargs="+", metavar="WORK:START", help="print RL - start on the same episodes")
     a = ap.parse_args(argv)
     if a.table:
-        return table(a.table[0], a.table[1:], a.config)
+        return table(a.table[0], a.table[1:], a.config, eval_dir=a.eval_dir)
     if a.paired:
         return paired(a.paired, a.config)
     if not a.policy:
@@ -144,11 +149,13 @@ def main(argv=None) -> int:
         for r in rows:
             print("\t".join(str(r[k]) for k in keys))
     if a.evaluate:
-        if not summary["finished"]:
-            raise SystemExit(f"{work}: RL has not finished; nothing to evaluate")
+        if not summary["finished"] and not a.partial:
+            raise SystemExit(f"{work}: RL has not finished (update {summary['end_update']} of "
+                             f"{cfg['rl']['updates']}); nothing to evaluate (--partial evaluates that checkpoint)")
         if not a.model:
             raise SystemExit("--evaluate needs --model arch,method,seed")
-        evaluate_both(cfg, a.policy, work / "policy.pt", a.embeddings, work / "eval", a.model)
+        sub = "eval" if summary["finished"] else f"eval_u{summary['end_update']}"
+        evaluate_both(cfg, a.policy, work / "policy.pt", a.embeddings, work / sub, a.model)
     return 0
 
 
@@ -176,16 +183,18 @@ def evaluate_both(cfg: dict, start: str, rl_policy: Path, embeddings: str, out: 
             print(f"{stage} {suite}: {time.process_time() - c0:.0f} CPU-s -> {path}")
 
 
-def table(out: str, works: list[str], config: str) -> int:
-    """tab. pirl and the curves figure of the work directories ``works``."""
+def table(out: str, works: list[str], config: str, eval_dir: str = "eval") -> int:
+    """tab. pirl and the curves figure of the work directories ``works`` (their ``eval_dir`` records)."""
     from ectlab.config import load_config
     from ectlab.report import pirl
 
     cfg = load_config(config)
     o = Path(out)
     o.mkdir(parents=True, exist_ok=True)
-    before = sorted(str(p) for w in works for p in Path(w, "eval", "before").glob("*.parquet"))
-    after = sorted(str(p) for w in works for p in Path(w, "eval", "after").glob("*.parquet"))
+    before = sorted(str(p) for w in works for p in Path(w, eval_dir, "before").glob("*.parquet"))
+    after = sorted(str(p) for w in works for p in Path(w, eval_dir, "after").glob("*.parquet"))
+    if not before or not after:
+        raise SystemExit(f"--table: no records in {eval_dir}/before and {eval_dir}/after of {', '.join(works)}")
     df = pirl.write_pirl_table(before, after, str(o / "pirl.csv"), str(o / "pirl.md"), str(o / "pirl.tex"),
                                alpha=cfg["stats"]["alpha"])
     print(df.to_string(index=False))
