@@ -4,7 +4,7 @@
         [--config config/config.yaml] [--embeddings results/language/embeddings.npz] \
         [--work results/work/rl_bench/NAME] [--updates N] [--evaluate --model prefix,standard,0]
     python bench/rl_arm.py --start --policy ... --work WORK_START   # the paired start curve
-    python bench/rl_arm.py --table OUT WORK [WORK ...]
+    python bench/rl_arm.py --table OUT WORK[:START] [WORK[:START] ...]
     python bench/rl_arm.py --paired WORK:START [WORK:START ...]   # training-time RL - start
 
 Runs :func:`ectlab.rl.pipeline.rl_job` with the parameters the `rl_train` rule passes
@@ -24,7 +24,8 @@ episodes (the `evaluate` rule's settings) into ``WORK/eval/{before,after}/{suite
 ``--partial`` lets ``--evaluate`` take an unfinished run: the checkpoint at its last finished
 update N, into ``WORK/eval_uN/`` (never ``WORK/eval/``, so it cannot pass for the finished
 model). ``--table`` writes the `rl_table` / `rl_curves` outputs (tab. pirl, the curves figure) of
-several such work directories into OUT (``--eval-dir eval_uN`` for partial evaluations). ``--paired`` prints the `rl_training` table (RL
+several such work directories into OUT (``--eval-dir eval_uN`` for partial evaluations;
+``WORK:START`` draws the start curve of START dashed beside WORK's). ``--paired`` prints the `rl_training` table (RL
 against the frozen start on the same episodes, the later half of the updates, paired
 Newcombe interval and McNemar test) of PPO work directories and their start-curve
 directories (``start_curve.csv`` from ``--start``, else the ``curve.csv`` of an lr = 0 run),
@@ -74,7 +75,8 @@ def main(argv=None) -> int:
                     help="with --evaluate: an unfinished run's checkpoint at its last update N, into WORK/eval_uN")
     ap.add_argument("--eval-dir", default="eval", help="with --table: the evaluation subdirectory of each WORK")
     ap.add_argument("--model", default=None, help="arch,method,seed of the start model (the tables' labels)")
-    ap.add_argument("--table", nargs="+", metavar=("OUT", "WORK"), help="write tab. pirl and the curves of WORK dirs")
+    ap.add_argument("--table", nargs="+", metavar=("OUT", "WORK[:START]"),
+                    help="write tab. pirl and the curves of WORK dirs (START: its frozen start's curve, dashed)")
     ap.add_argument("--paired", nargs="+", metavar="WORK:START", help="print RL - start on the same episodes")
     a = ap.parse_args(argv)
     if a.table:
@@ -189,6 +191,11 @@ def table(out: str, works: list[str], config: str, eval_dir: str = "eval") -> in
     from ectlab.report import pirl
 
     cfg = load_config(config)
+    pairs = [w.partition(":") for w in works]
+    works = [w for w, _, _ in pairs]
+    starts = [_start_curve(s) for _, sep, s in pairs if sep]
+    if starts and len(starts) != len(works):
+        raise SystemExit("--table: give a START for every WORK or for none")
     o = Path(out)
     o.mkdir(parents=True, exist_ok=True)
     before = sorted(str(p) for w in works for p in Path(w, eval_dir, "before").glob("*.parquet"))
@@ -203,9 +210,15 @@ def table(out: str, works: list[str], config: str, eval_dir: str = "eval") -> in
         info = json.loads(Path(w, "config.json").read_text())["model"]
         models.append((info["arch"], info["method"], info["scale"], info["seed"]))
     curves = pirl.rl_curves_figure([str(Path(w, "curve.csv")) for w in works], models, o / "rl_curves.png",
-                                   alpha=cfg["stats"]["alpha"])
+                                   alpha=cfg["stats"]["alpha"], start_files=[str(s) for s in starts] or None)
     curves.to_csv(o / "rl_curves.csv", index=False)
     return 0
+
+
+def _start_curve(start: str) -> Path:
+    """START's paired baseline: ``start_curve.csv`` (``--start``), else an lr = 0 run's ``curve.csv``."""
+    sp = Path(start, "start_curve.csv")
+    return sp if sp.exists() else Path(start, "curve.csv")
 
 
 def paired(pairs: list[str], config: str) -> int:
@@ -224,8 +237,7 @@ def paired(pairs: list[str], config: str) -> int:
             work, sep, start = pair.partition(":")
             if not sep:
                 raise SystemExit(f"--paired {pair}: expected WORK:START")
-            sp = Path(start, "start_curve.csv")
-            sp = sp if sp.exists() else Path(start, "curve.csv")
+            sp = _start_curve(start)
             cp = Path(work, "curve.csv")
             for f in (cp, sp):
                 if not f.exists():

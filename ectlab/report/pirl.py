@@ -170,6 +170,8 @@ def rl_curves_figure(curve_files: Sequence[str], models: Sequence[tuple], out: s
         if start is not None:
             h = start[(start.arch == arch) & (start.method == method) & (start.scale == scale) & (start.seed == seed)]
             ax.plot(h["update"], 100 * h["success_rate"], ls="--", lw=1, color=col, label=label + ", frozen start")
+    from matplotlib.ticker import MaxNLocator
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))      # updates are whole numbers
     ax.set_xlabel("PPO update (0: imitation start)")
     ax.set_ylabel("training-time success (%)")
     ax.set_ylim(0, 100)
