@@ -10,6 +10,8 @@ success counts derived from them:
   :func:`statsmodels.stats.proportion.confint_proportions_2indep`).
 * :func:`newcombe_paired` -- Newcombe (1998b) method 10 for the difference of
   two success rates measured on the same units (paired outcomes).
+* :func:`mcnemar_exact` -- exact (binomial) two-sided McNemar p-value from the
+  two discordant counts of paired 0/1 outcomes.
 * :func:`seed_mean_sd` -- mean and sample SD (``ddof=1``) across training seeds.
 * :func:`hierarchical_bootstrap_diff` -- two-level (training seed, then
   rollout) percentile bootstrap for the difference of two methods' success
@@ -38,6 +40,8 @@ __all__ = [
     "wilson",
     "wilson_frame",
     "newcombe",
+    "newcombe_paired",
+    "mcnemar_exact",
     "seed_mean_sd",
     "hierarchical_bootstrap_diff",
     "fmt_pct",
@@ -204,6 +208,24 @@ def newcombe_paired(x, y, alpha: float = 0.05) -> tuple[float, float, float]:
     lo = diff - math.sqrt(max(0.0, (p1 - l1) ** 2 - 2 * phi * (p1 - l1) * (u2 - p2) + (u2 - p2) ** 2))
     hi = diff + math.sqrt(max(0.0, (u1 - p1) ** 2 - 2 * phi * (u1 - p1) * (p2 - l2) + (p2 - l2) ** 2))
     return diff, lo, hi
+
+
+def mcnemar_exact(b, c) -> float:
+    """Exact two-sided McNemar p-value for paired 0/1 outcomes from the discordant counts:
+    ``b`` units where only the first outcome is a success, ``c`` where only the second is.
+    Under the null both kinds are equally likely, so ``b ~ Binomial(b + c, 1/2)`` and::
+
+        p = min(1, 2 * P(X <= min(b, c))),   X ~ Binomial(b + c, 1/2)
+
+    (statsmodels' ``mcnemar(..., exact=True)``).  No discordant unit gives ``p = 1``: the
+    pairs carry no evidence either way.  The concordant units do not enter."""
+    b, c = _as_count(b, "b"), _as_count(c, "c")
+    if b < 0 or c < 0:
+        raise ValueError(f"discordant counts must be >= 0, got b={b}, c={c}")
+    if b + c == 0:
+        return 1.0
+    from statsmodels.stats.contingency_tables import mcnemar
+    return float(min(1.0, mcnemar([[0, b], [c, 0]], exact=True).pvalue))
 
 
 def seed_mean_sd(rates: Iterable[float]) -> tuple[float, float]:

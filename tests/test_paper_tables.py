@@ -109,8 +109,67 @@ def test_counterfactual_main_gain_and_newcombe(records):
     assert math.isnan(std.gain)
     # the cross standard model is its own reference: no gain
     assert math.isnan(row(t, arch="cross", method="standard", cell="task").gain)
+    # the display's Delta interval is the seed-level bootstrap; Newcombe stays in the CSV only
     d = T.counterfactual_main_display(t)
-    assert d.iloc[1]["Δ Swap [CI]"] == f"+30.0 [{Fmt.fmt_signed(lo)}, {Fmt.fmt_signed(hi)}]"
+    assert d.iloc[1]["Δ Swap [seed CI]"] == f"+30.0 [{Fmt.fmt_signed(r.boot_lo)}, {Fmt.fmt_signed(r.boot_hi)}]"
+    assert not any("Newcombe" in c for c in d.columns)
+
+
+def test_counterfactual_main_seed_bootstrap_per_seed_and_mcnemar(records):
+    t = T.counterfactual_main(records, B=400, seed=3)
+    r = row(t, arch="prefix", method="ect_data", cell="swap")
+    sub = records[(records.scale == 100) & (records.arch == "prefix") & (records.cell == "swap")]
+    ref = hierarchical_bootstrap_diff(sub[sub.method == "ect_data"], sub[sub.method == "standard"], B=400,
+                                      seed=derive_seed(3, "counterfactual_main", "ect_data", "prefix", "spatial",
+                                                       "swap"))
+    assert (r.boot_lo, r.boot_hi) == (round(ref["lo"], 4), round(ref["hi"], 4)) and r.B == 400
+    assert r.boot_lo <= r.gain <= r.boot_hi
+    # seeds 0 / 1: ECT data 6/10, 8/10 vs Standard 3/10, 5/10
+    assert (r.per_seed, r.ref_per_seed) == ("6/10, 8/10", "3/10, 5/10")
+    # episodes 0..k-1 succeed: each seed has 3 episodes only ECT data solves, none only Standard
+    assert (r.pairing, r.n_pairs, r.method_only, r.ref_only) == ("seed+episode", 20, 6, 0)
+    assert r.mcnemar_p == pytest.approx(round(2 * 0.5 ** 6, 4))
+    d = T.counterfactual_main_display(t)
+    assert d.iloc[1]["Swap per seed"] == "6/10, 8/10" and d.iloc[1]["Swap wins/losses (McNemar p)"] == "6/0, p 0.031"
+    assert d.iloc[0]["Swap wins/losses (McNemar p)"] == ""                       # Standard: no comparison
+    pd.testing.assert_frame_equal(t, T.counterfactual_main(records, B=400, seed=3))
+    assert not T.counterfactual_main(records, B=400, seed=4)[["boot_lo", "boot_hi"]].equals(t[["boot_lo", "boot_hi"]])
+
+
+def test_counterfactual_pairs_by_seed_and_episode_only():
+    # Standard solves episodes 0-3, ECT data 2-7 (seed 0): 4 wins (4-7), 2 losses (0, 1)
+    rec = frame(episodes("prefix", "standard", 100, 0, "spatial", "swap", 4, 10),
+                [dict(e, success=2 <= e["episode"] <= 7)
+                 for e in episodes("prefix", "ect_data", 100, 0, "spatial", "swap", 0, 10)],
+                episodes("prefix", "ect_data", 100, 1, "spatial", "swap", 9, 10))   # seed 1: no Standard
+    r = row(T.counterfactual_main(rec, B=100), method="ect_data", cell="swap")
+    assert (r.n_pairs, r.method_only, r.ref_only) == (10, 4, 2)
+    assert r.mcnemar_p == pytest.approx(round(2 * (1 + 6 + 15) / 64, 4))
+    assert r.gain == pytest.approx((0.6 + 0.9) / 2 - 0.4) and r.per_seed == "6/10, 9/10"
+    # no shared training seed: no pairs, no test
+    rec2 = frame(episodes("prefix", "standard", 100, 0, "spatial", "swap", 4, 10),
+                 episodes("prefix", "ect_data", 100, 1, "spatial", "swap", 9, 10))
+    r2 = row(T.counterfactual_main(rec2, B=100), method="ect_data", cell="swap")
+    assert r2.pairing == "none" and r2.n_pairs == 0 and math.isnan(r2.mcnemar_p)
+    assert r2.gain == pytest.approx(0.5)
+
+
+def test_counterfactual_per_task_splits_the_suite_mean():
+    # task 00: ECT data 8/10 vs Standard 2/10; task 01: both 1/10 -> the suite gain is all task 00's
+    rec = frame(episodes("prefix", "standard", 100, 0, "spatial", "swap", 2, 10, task="spatial_00"),
+                episodes("prefix", "standard", 100, 0, "spatial", "swap", 1, 10, task="spatial_01"),
+                episodes("prefix", "ect_data", 100, 0, "spatial", "swap", 8, 10, task="spatial_00"),
+                episodes("prefix", "ect_data", 100, 0, "spatial", "swap", 1, 10, task="spatial_01"))
+    t = T.counterfactual_per_task(rec, B=200)
+    a, b = row(t, task="spatial_00", method="ect_data"), row(t, task="spatial_01", method="ect_data")
+    assert a.gain == pytest.approx(0.6) and (a.method_only, a.ref_only) == (6, 0)
+    assert b.gain == pytest.approx(0.0) and (b.method_only, b.ref_only) == (0, 0) and b.mcnemar_p == 1.0
+    assert b.boot_lo <= 0.0 <= b.boot_hi
+    m = row(T.counterfactual_main(rec, B=200), method="ect_data")
+    assert m.gain == pytest.approx(0.3) and m.per_seed == "9/20" and (m.method_only, m.ref_only) == (6, 0)
+    d = T.counterfactual_per_task_display(t)
+    assert list(d["Task id"]) == ["spatial_00", "spatial_00", "spatial_01", "spatial_01"]
+    assert "Δ Swap [seed CI]" in d.columns
 
 
 def test_decomposition_values_and_bootstrap_determinism(records):

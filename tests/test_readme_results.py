@@ -36,6 +36,9 @@ def test_section_has_tables_and_stage_times(tmp_path):
     assert "**42 minutes**" in text and "| training | 2 | 3.0 |" in text
     for name in ("counterfactual_main", "five_cell", "oracle_check"):
         assert f"| {name} |" in text
+    # the headline's heading names the interval the counterfactual table shows: seed-level, not pooled
+    heading = next(p for p in text.split("\n\n") if p.startswith("**Counterfactual cells**"))
+    assert "seed-level" in heading and "McNemar" in heading and "Newcombe" not in heading
 
 
 def test_missing_table_is_named(tmp_path):

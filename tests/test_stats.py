@@ -17,6 +17,7 @@ from ectlab.stats import (
     fmt_ci,
     fmt_pct,
     hierarchical_bootstrap_diff,
+    mcnemar_exact,
     newcombe,
     newcombe_paired,
     seed_mean_sd,
@@ -253,6 +254,20 @@ def test_newcombe_paired_reduces_to_newcombe_without_correlation_and_narrows_wit
     assert newcombe_paired(y, x) == pytest.approx((-d, -hi, -lo), abs=1e-12)
     with pytest.raises(ValueError, match="same non-zero length"):
         newcombe_paired([1, 0], [1])
+
+
+def test_mcnemar_exact_is_the_two_sided_binomial_tail():
+    # b = 0, c = 5: 2 * 0.5^5; b = 1, c = 6: 2 * (1 + 7) / 2^7; symmetric in b and c
+    assert mcnemar_exact(0, 5) == pytest.approx(2 * 0.5 ** 5, abs=1e-12)
+    assert mcnemar_exact(1, 6) == pytest.approx(2 * 8 / 128, abs=1e-12)
+    assert mcnemar_exact(6, 1) == mcnemar_exact(1, 6)
+    assert mcnemar_exact(3, 3) == 1.0 and mcnemar_exact(0, 0) == 1.0       # no evidence either way
+    # b = 2, c = 10: 2 * (1 + 12 + 66) / 4096
+    assert mcnemar_exact(2, 10) == pytest.approx(2 * 79 / 4096, abs=1e-12)
+    with pytest.raises(ValueError, match="whole number"):
+        mcnemar_exact(1.5, 2)
+    with pytest.raises(ValueError, match=">= 0"):
+        mcnemar_exact(-1, 2)
 
 
 def test_newcombe_paired_covers_a_correlated_difference_at_the_nominal_rate():

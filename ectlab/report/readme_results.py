@@ -92,8 +92,11 @@ def results_section(results: str | Path, wall_minutes: float | None = None, comm
             rows.append(f"| {stage} | {n} | {s / 60:.1f} |")
         parts.append("Job time per stage (sum over jobs, from `results/benchmarks/`; two run at once):\n\n"
                      + "\n".join(rows))
-    parts.append("**Counterfactual cells** (`results/tables/counterfactual_main.md`; mean over seeds, "
-                 "95% Wilson interval over pooled rollouts, gain over Standard with Newcombe interval):\n\n"
+    parts.append("**Counterfactual cells** (`results/tables/counterfactual_main.md`; success: mean over seeds "
+                 "and successes per seed; gain over Standard of the same architecture with its seed-level 95% "
+                 "hierarchical bootstrap interval (seeds, then rollouts), since every seed replays the same "
+                 "stored episodes; wins/losses: episodes only the model / only Standard solves with the same "
+                 "seed, exact McNemar p; per task in `results/tables/counterfactual_per_task.md`):\n\n"
                  + _read(tables / "counterfactual_main.md"))
     parts.append("**All cells** (`results/tables/five_cell.md`; nuisance: sem, obj, env; counterfactual: "
                  "swap, task):\n\n" + _read(tables / "five_cell.md"))

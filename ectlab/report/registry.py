@@ -107,9 +107,18 @@ _LIST = [
     _paper_table("five_cell", "five_cell", ("records", "replay"), ("alpha",),
                  "Success (%) per suite, model and cell: mean over training seeds, +- seed SD, "
                  "[{level} Wilson interval of the rollouts pooled over seeds]."),
-    _paper_table("counterfactual_main", "counterfactual_main", ("records", "replay"), ("main_scale", "alpha"),
-                 "Counterfactual success (%) and gain over Standard of the same architecture "
-                 "(percentage points) with the {level} Newcombe interval of the pooled difference."),
+    _paper_table("counterfactual_main", "counterfactual_main", ("records", "replay"),
+                 ("B", "seed", "main_scale", "alpha"),
+                 "Counterfactual success (%, mean over training seeds) with the successes per seed, and the gain "
+                 "over Standard of the same architecture (percentage points) with its {level} seed-level "
+                 "hierarchical bootstrap interval (seeds, then rollouts); wins/losses: the stored episodes only "
+                 "the model / only Standard solves with the same training seed, with the exact McNemar p-value. "
+                 "The CSV also has the Newcombe interval of the pooled rollouts."),
+    _paper_table("counterfactual_per_task", "counterfactual_per_task", ("records", "replay"),
+                 ("B", "seed", "main_scale", "alpha"),
+                 "Counterfactual success (%) per task: the columns of the counterfactual main table (seed-level "
+                 "{level} hierarchical bootstrap interval of the gain over Standard, per-seed successes, "
+                 "wins/losses with the exact McNemar p-value) for each task of a suite."),
     _paper_table("decomposition", "decomposition", ("records",), ("B", "seed", "alpha", "main_scale"),
                  "ECT data and ECT loss contributions (%): Delta-data = ECT data - Standard, Delta-loss = "
                  "ECT data + ECT loss - ECT data, {level} hierarchical bootstrap intervals (seeds, then "

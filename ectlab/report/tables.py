@@ -42,17 +42,18 @@ import pandas as pd
 from ..eval.cells import CELL_INFO, CELLS, COUNTERFACTUAL_CELLS
 from ..eval.labels import label_share_rows
 from ..seeding import derive_seed
-from ..stats import fmt_pct, hierarchical_bootstrap_diff, newcombe, seed_mean_sd, wilson
+from ..stats import fmt_pct, hierarchical_bootstrap_diff, mcnemar_exact, newcombe, seed_mean_sd, wilson
 from .formatting import (ARCH_LABEL, CELL_LABEL, COARSE_LABEL_TEXT, LABEL_ORDER, METHOD_LABEL, METHOD_ORDER,
-                         SUITE_LABEL, delta_text, empty_frame, fmt_signed, fmt_signed_ci, in_order, model_columns,
-                         rate_text, round_floats, sort_rows, write_table)
+                         SUITE_LABEL, delta_text, empty_frame, fmt_signed, fmt_signed_ci, in_order, is_missing,
+                         model_columns, rate_text, round_floats, sort_rows, write_table)
 from .records import EPISODE_KEYS, REQUIRED, TABLE_COLUMNS, prepare_records, read_labels, read_records
 
 __all__ = [
-    "five_cell", "counterfactual_main", "decomposition", "per_seed", "key_deltas", "sweep", "cross_arch",
-    "label_shares", "source_completion", "five_cell_display", "counterfactual_main_display",
-    "decomposition_display", "per_seed_display", "key_deltas_display", "sweep_display", "cross_arch_display",
-    "label_shares_display", "source_completion_display", "summarise", "make_table", "TABLES", "REFERENCE",
+    "five_cell", "counterfactual_main", "counterfactual_per_task", "decomposition", "per_seed", "key_deltas",
+    "sweep", "cross_arch", "label_shares", "source_completion", "five_cell_display", "counterfactual_main_display",
+    "counterfactual_per_task_display", "decomposition_display", "per_seed_display", "key_deltas_display",
+    "sweep_display", "cross_arch_display", "label_shares_display", "source_completion_display", "summarise",
+    "make_table", "TABLES", "REFERENCE",
 ]
 
 REFERENCE = "standard"    # the method ECT is compared against
@@ -127,54 +128,172 @@ def five_cell_display(tidy: pd.DataFrame) -> pd.DataFrame:
 
 
 # ----------------------------------------------------------------------------- counterfactual main
-def counterfactual_main(records: pd.DataFrame, main_scale: int = 100, alpha: float = 0.05,
-                        cells: Sequence[str] = COUNTERFACTUAL_CELLS) -> pd.DataFrame:
-    """Swap and Task success of every method at ``main_scale`` with the gain over Standard
-    of the same architecture (paper Table counterfactual_main): ``gain`` = difference of the
-    seed means, ``lo``/``hi`` = Newcombe interval of the pooled difference."""
-    cols = ["suite", "arch", "method", "scale", "cell", "n_seeds", "k", "n", "rate", "sd", "ref_rate",
-            "gain", "pooled_diff", "lo", "hi"]
+#: the columns of :func:`counterfactual_main` after its model keys (``counterfactual_per_task``
+#: has the same, with ``task`` after ``suite``)
+_CF_VALUES = ["n_seeds", "k", "n", "rate", "sd", "per_seed", "ref_rate", "ref_per_seed", "gain", "boot_lo",
+              "boot_hi", "B", "pooled_diff", "lo", "hi", "pairing", "n_pairs", "method_only", "ref_only",
+              "mcnemar_p"]
+_PAIR_KEYS = ["seed", "task", "episode"]
+
+
+def _per_seed_text(g: pd.DataFrame) -> str:
+    """The per-seed successes of one model in one group, ``"k/n"`` per training seed in
+    seed order (e.g. ``"1/20, 3/20, 6/20"``): what the mean over seeds averages."""
+    c = g.groupby("seed", sort=True)["success"].agg(["sum", "size"])
+    return ", ".join(f"{int(k)}/{int(n)}" for k, n in zip(c["sum"], c["size"]))
+
+
+def _paired_episodes(a: pd.DataFrame, ref: pd.DataFrame) -> dict:
+    """The paired test of ``a`` vs ``ref`` on the stored episodes both rolled out.
+
+    Every model replays the same stored episodes (suite, task, cell, episode index), so a
+    rollout of ``a`` and one of ``ref`` on the same episode *by models trained with the same
+    seed index* form a pair (``pairing = "seed+episode"``); a seed only one model has gives
+    no pairs.  Pooling seeds on an episode instead would turn each pair into a rate and leave
+    no binary outcome to test, so with no shared seed there is no test (``pairing =
+    "none"``, NaN).  ``method_only`` / ``ref_only``: the discordant pairs, ``mcnemar_p``
+    their exact two-sided McNemar p-value (:func:`ectlab.stats.mcnemar_exact`).  The pairs
+    of one episode under different seeds are treated as independent units, which they are
+    not (the same scene); the seed-level bootstrap, not this p-value, is the interval."""
+    shared = sorted(set(a["seed"]) & set(ref["seed"]))
+    none = {"pairing": "none", "n_pairs": 0, "method_only": math.nan, "ref_only": math.nan,
+            "mcnemar_p": math.nan}
+    if not shared:
+        return none
+    x = a[a["seed"].isin(shared)][_PAIR_KEYS + ["success"]]
+    y = ref[ref["seed"].isin(shared)][_PAIR_KEYS + ["success"]]
+    m = x.merge(y, on=_PAIR_KEYS, suffixes=("_a", "_b"), validate="one_to_one")
+    if not len(m):
+        return none
+    sa, sb = m["success_a"].astype(bool), m["success_b"].astype(bool)
+    b, c = int((sa & ~sb).sum()), int((~sa & sb).sum())
+    return {"pairing": "seed+episode", "n_pairs": len(m), "method_only": b, "ref_only": c,
+            "mcnemar_p": mcnemar_exact(b, c)}
+
+
+def _counterfactual_rows(records: pd.DataFrame, keys: Sequence[str], table: str, main_scale: int,
+                         alpha: float, cells: Sequence[str], B: int, seed: int) -> pd.DataFrame:
+    """The rows of :func:`counterfactual_main` (``keys`` = suite, arch, method, scale, cell)
+    or :func:`counterfactual_per_task` (with ``task``): every model's rate per group and, for
+    every method but the reference, its Delta vs the reference of the same arch (and suite,
+    task, cell) with the seed-level bootstrap, the Newcombe interval and the paired test."""
+    keys = list(keys)
+    cols = keys + _CF_VALUES
     df = prepare_records(records)
     df = df[(df["scale"] == int(main_scale)) & df["cell"].isin(list(cells))]
     if not len(df):
         return empty_frame(cols)
-    s = summarise(df, ["suite", "arch", "method", "scale", "cell"], alpha=alpha)
-    ref = s[s["method"] == REFERENCE].set_index(["suite", "arch", "cell"])
+    ref_keys = [k for k in keys if k not in ("method", "scale")]
+    s = summarise(df, keys, alpha=alpha)
+    groups = {k: g for k, g in df.groupby(keys, sort=False)}
+    refs = {k: g for k, g in df[df["method"] == REFERENCE].groupby(ref_keys, sort=False)}
     rows = []
     for _, r in s.iterrows():
-        key = (r["suite"], r["arch"], r["cell"])
-        row = {c: r[c] for c in ("suite", "arch", "method", "scale", "cell", "n_seeds", "k", "n", "rate", "sd")}
-        row.update(ref_rate=math.nan, gain=math.nan, pooled_diff=math.nan, lo=math.nan, hi=math.nan)
-        if key in ref.index:
-            b = ref.loc[key]
-            row["ref_rate"] = float(b["rate"])
+        gkey = tuple(r[k] for k in keys)
+        a = groups[gkey]
+        rkey = tuple(r[k] for k in ref_keys)
+        row = {c: r[c] for c in keys + ["n_seeds", "k", "n", "rate", "sd"]}
+        row.update(per_seed=_per_seed_text(a), ref_rate=math.nan, ref_per_seed="", gain=math.nan,
+                   boot_lo=math.nan, boot_hi=math.nan, B=math.nan, pooled_diff=math.nan, lo=math.nan, hi=math.nan,
+                   pairing="", n_pairs=0, method_only=math.nan, ref_only=math.nan, mcnemar_p=math.nan)
+        ref = refs.get(rkey)
+        if ref is not None:
+            row["ref_rate"] = seed_mean_sd(_seed_counts(ref, ["method"])["rate"].to_numpy())[0]
+            row["ref_per_seed"] = _per_seed_text(ref)
             if r["method"] != REFERENCE:
-                row["gain"] = float(r["rate"] - b["rate"])
-                row["pooled_diff"], row["lo"], row["hi"] = _newcombe_or_nan(r["k"], r["n"], b["k"], b["n"], alpha)
+                parts = [r["method"], r["arch"], r["suite"]] + ([r["task"]] if "task" in keys else []) + [r["cell"]]
+                row["gain"], row["boot_lo"], row["boot_hi"] = _boot(a, ref, B, _boot_seed(seed, table, *parts), alpha)
+                row["B"] = int(B)
+                row["pooled_diff"], row["lo"], row["hi"] = _newcombe_or_nan(
+                    a["success"].sum(), len(a), ref["success"].sum(), len(ref), alpha)
+                row.update(_paired_episodes(a, ref))
         rows.append(row)
     out = pd.DataFrame(rows, columns=cols)
-    return round_floats(sort_rows(out, ["suite", "arch", "method", "scale", "cell"]))
+    for c in ("B", "method_only", "ref_only"):
+        out[c] = out[c].astype("Int64")
+    return round_floats(sort_rows(out, keys))
 
 
-def counterfactual_main_display(tidy: pd.DataFrame) -> pd.DataFrame:
+def counterfactual_main(records: pd.DataFrame, main_scale: int = 100, alpha: float = 0.05,
+                        cells: Sequence[str] = COUNTERFACTUAL_CELLS, B: int = 1000, seed: int = 0) -> pd.DataFrame:
+    """Swap and Task success of every method at ``main_scale`` with the gain over Standard
+    of the same architecture (paper Table counterfactual_main).
+
+    All seeds of all models replay the *same* stored episodes, so the pooled rollouts are
+    not independent draws and a pooled interval overstates the certainty of a mean over a
+    few seeds.  The Delta's interval is therefore the paper's seed-level one:
+
+    * ``gain`` = difference of the seed means, ``boot_lo``/``boot_hi`` its hierarchical
+      bootstrap interval (seeds, then rollouts, ``B`` replicates, generator seeded with
+      ``derive_seed(seed, "counterfactual_main", method, arch, suite, cell)``, as
+      :func:`key_deltas` with its own table name);
+    * ``per_seed`` / ``ref_per_seed``: the model's and the reference's successes per seed
+      (``"k/n, ..."``), the values the mean is taken over;
+    * ``pairing``, ``n_pairs``, ``method_only``, ``ref_only``, ``mcnemar_p``: the exact
+      McNemar test on the episodes both models rolled out with the same seed index
+      (:func:`_paired_episodes`);
+    * ``pooled_diff``, ``lo``/``hi``: the Newcombe interval of the pooled difference, kept
+      in the CSV for comparison (it treats the rollouts as independent)."""
+    return _counterfactual_rows(records, ["suite", "arch", "method", "scale", "cell"], "counterfactual_main",
+                                main_scale, alpha, cells, B, seed)
+
+
+def counterfactual_per_task(records: pd.DataFrame, main_scale: int = 100, alpha: float = 0.05,
+                            cells: Sequence[str] = COUNTERFACTUAL_CELLS, B: int = 1000, seed: int = 0) -> pd.DataFrame:
+    """:func:`counterfactual_main` per task (suite, task, arch, method, scale, cell): a suite's
+    mean can hide that its gain comes from one task.  The bootstrap generator is seeded with
+    ``derive_seed(seed, "counterfactual_per_task", method, arch, suite, task, cell)``."""
+    return _counterfactual_rows(records, ["suite", "task", "arch", "method", "scale", "cell"],
+                                "counterfactual_per_task", main_scale, alpha, cells, B, seed)
+
+
+def _mcnemar_text(r) -> str:
+    """``"wins/losses, p"`` of the paired test (pairs only the method / only the reference
+    succeeds on), empty without one."""
+    if is_missing(r["mcnemar_p"]) or r["pairing"] in ("", "none"):
+        return ""
+    return f"{int(r['method_only'])}/{int(r['ref_only'])}, p {r['mcnemar_p']:.2g}"
+
+
+def _counterfactual_display(tidy: pd.DataFrame, keys: Sequence[str]) -> pd.DataFrame:
     cells = in_order(tidy["cell"], CELLS) if len(tidy) else list(COUNTERFACTUAL_CELLS)
-    keys = ["suite", "arch", "method", "scale"]
+    keys = list(keys)
+
+    def heads(lab):
+        return [lab, f"{lab} per seed", f"Δ {lab} [seed CI]", f"{lab} wins/losses (McNemar p)"]
     if not len(tidy):
-        return pd.DataFrame(columns=["Suite", "Arch", "Method", "Data"]
-                            + [x for c in cells for x in (CELL_LABEL[c], f"Δ {CELL_LABEL[c]} [CI]")])
+        return pd.DataFrame(columns=model_columns(pd.DataFrame(columns=keys)).columns.tolist()
+                            + ([] if "task" not in keys else ["Task id"])
+                            + [x for c in cells for x in heads(CELL_LABEL[c])])
     index, rows = [], []
     for k, g in tidy.groupby(keys, sort=False):
         index.append(dict(zip(keys, k)))
-        row = {}
-        for c in cells:
-            row[CELL_LABEL.get(c, c)] = ""
-            row[f"Δ {CELL_LABEL.get(c, c)} [CI]"] = ""
+        row = {x: "" for c in cells for x in heads(CELL_LABEL.get(c, c))}
         for _, r in g.iterrows():
-            c = CELL_LABEL.get(r["cell"], r["cell"])
-            row[c] = fmt_pct(r["rate"])
-            row[f"Δ {c} [CI]"] = delta_text(r["gain"], r["lo"], r["hi"])
+            lab = CELL_LABEL.get(r["cell"], r["cell"])
+            h = heads(lab)
+            row[h[0]] = fmt_pct(r["rate"])
+            row[h[1]] = r["per_seed"]
+            row[h[2]] = delta_text(r["gain"], r["boot_lo"], r["boot_hi"])
+            row[h[3]] = _mcnemar_text(r)
         rows.append(row)
-    return pd.concat([model_columns(pd.DataFrame(index)), pd.DataFrame(rows)], axis=1)
+    idx = pd.DataFrame(index)
+    left = model_columns(idx)
+    if "task" in keys:
+        left.insert(1, "Task id", idx["task"])
+    return pd.concat([left, pd.DataFrame(rows)], axis=1)
+
+
+def counterfactual_main_display(tidy: pd.DataFrame) -> pd.DataFrame:
+    """Per model: each cell's rate (mean over seeds), its per-seed successes, the Delta over
+    Standard with the seed-level bootstrap interval, and the discordant episodes with the
+    McNemar p-value; the Newcombe interval stays in the CSV."""
+    return _counterfactual_display(tidy, ["suite", "arch", "method", "scale"])
+
+
+def counterfactual_per_task_display(tidy: pd.DataFrame) -> pd.DataFrame:
+    """:func:`counterfactual_main_display` with a row per task."""
+    return _counterfactual_display(tidy, ["suite", "task", "arch", "method", "scale"])
 
 
 # ----------------------------------------------------------------------------- decomposition
