@@ -37,7 +37,8 @@ __all__ = ["cell_success_figure", "ect_gains_figure", "trajectory_envelope_figur
            "envelope", "medoid", "make_figure", "FIGURES"]
 
 METHOD_COLOR = {"standard": "tab:blue", "ect_data": "tab:orange", "ect_loss": "tab:green",
-                "original_ect_loss": "tab:purple"}
+                "original_ect_loss": "tab:purple",
+                "ect_obj_data": "tab:red", "ect_obj_loss": "tab:brown"}
 LABEL_COLOR = {"correct": "#4c9a2a", "near_correct": "#a6d48a", "source_retrieval": "#3b6fb6", "other_task_retrieval": "#e39b2d",
                "collapse": "#9a9a9a"}
 ENVELOPE_RESAMPLE = 50
@@ -73,7 +74,8 @@ def _model_name(arch: str, method: str, scale: int) -> str:
 
 
 def _model_short(arch: str, method: str, scale: int) -> str:
-    m = {"standard": "std", "ect_data": "data", "ect_loss": "loss", "original_ect_loss": "nat"}.get(method, method)
+    m = {"standard": "std", "ect_data": "data", "ect_loss": "loss", "original_ect_loss": "nat",
+         "ect_obj_data": "objdata", "ect_obj_loss": "objloss"}.get(method, method)
     return f"{arch[0]}:{m}" + ("" if int(scale) == 100 else f"{int(scale)}")
 
 

@@ -19,12 +19,14 @@ from .table_writers import to_latex, to_markdown
 
 SUITE_ORDER = ("spatial", "object", "goal", "long")
 ARCH_ORDER = ("prefix", "cross", "replay")
-METHOD_ORDER = ("standard", "ect_data", "ect_loss", "original_ect_loss", "replay")
+METHOD_ORDER = ("standard", "ect_data", "ect_loss", "ect_obj_data", "ect_obj_loss", "original_ect_loss", "replay")
 LABEL_ORDER = tuple(COARSE_LABELS) + ("retrieval_like",)
 SUITE_LABEL = {"spatial": "Spatial", "object": "Object", "goal": "Goal", "long": "Long"}
 ARCH_LABEL = {"prefix": "prefix", "cross": "cross", "replay": "-"}
 METHOD_LABEL = {"standard": "Standard", "ect_data": "ECT data", "ect_loss": "ECT data + ECT loss",
                 "original_ect_loss": "Original data + ECT loss",     # natural pairs (paper Sec. 5.3)
+                # object-centric counterparts (ectlab.data.object_centric): fixtures stay, the named object moves
+                "ect_obj_data": "ECT-obj data", "ect_obj_loss": "ECT-obj data + ECT loss",
                 "replay": "Replay (nearest demo)"}   # the open-loop retriever reference (ectlab.eval.replay)
 CELL_LABEL = {"id": "ID", "sem": "Sem.", "obj": "Obj.", "swap": "Swap", "task": "Task", "env": "Env."}
 COARSE_LABEL_TEXT = {"correct": "Correct", "near_correct": "Near-correct", "source_retrieval": "Source retr.",

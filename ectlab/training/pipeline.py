@@ -14,18 +14,27 @@ from ..policy.config import PolicyConfig
 from .config import TrainConfig
 from .train import train
 
+#: Grid methods trained on the object-centric counterparts, and the training mode of each.
+OBJECT_METHODS = {"ect_obj_data": "ect_data", "ect_obj_loss": "ect_loss"}
+
 
 def grid_train_config(*, arch: str, method: str, scale: int, seed: int, demo_files, subsets: str,
                       embeddings: str, pair_index: str | None, image_size: int, steps: int, batch_size: int,
                       lr: float, warmup_steps: int, ema_decay: float, horizon: int, checkpoint_every: int,
                       device: str, threads: int, recipe: dict | None = None,
-                      validate_every: int = 0, natural_pairs: str | None = None) -> TrainConfig:
+                      validate_every: int = 0, natural_pairs: str | None = None,
+                      object_pairs: str | None = None) -> TrainConfig:
     """The TrainConfig of one grid job.
 
     ``pair_index``: the constructed pair index (ECT data / ECT loss pairs, and the held-out
     validation families of every method).  ``natural_pairs``: the natural pair index
     (:func:`ectlab.training.natural_pairs.write_natural_pairs` of this job's scale), the
     pairs of ``method = "original_ect_loss"`` (required there, unused otherwise).
+    ``object_pairs``: the object-centric pair index (:mod:`ectlab.data.object_centric`), the
+    counterparts of ``method = "ect_obj_data"`` / ``"ect_obj_loss"`` (trained as the modes
+    ``ect_data`` / ``ect_loss`` on those counterparts instead of the mirrors; required there).
+    Validation always reads ``pair_index`` (the mirror families), so every method is
+    validated on the same held-out pairs.
 
     ``recipe``: the shared training recipe, ``{"policy": {PolicyConfig field: value},
     "train": {TrainConfig field: value}}`` (config key ``training.recipe``), applied on top
@@ -49,13 +58,17 @@ def grid_train_config(*, arch: str, method: str, scale: int, seed: int, demo_fil
                                   **dict(recipe.get("policy") or {})})
     if method == "original_ect_loss" and not natural_pairs:
         raise ValueError("method original_ect_loss needs a natural pair index (natural_pairs)")
-    train_pairs = {"standard": None, "original_ect_loss": natural_pairs}.get(method, pair_index)
+    mode = OBJECT_METHODS.get(method, method)
+    if method in OBJECT_METHODS and not object_pairs:
+        raise ValueError(f"method {method} needs the object-centric pair index (object_pairs)")
+    train_pairs = {"standard": None, "original_ect_loss": natural_pairs,
+                   **{m: object_pairs for m in OBJECT_METHODS}}.get(method, pair_index)
     held = sub.get("heldout", {})
     heldout = tuple(tuple(held.get(p, [])) for p in files) if any(held.get(p) for p in files) else None
     cfg = TrainConfig(
         policy=pol, heldout_demos=heldout, validate_every=int(validate_every),
         validation_pairs=pair_index if heldout else None,
-        mode=method, original_files=tuple(files), original_demos=tuple(tuple(chosen[p]) for p in files),
+        mode=mode, original_files=tuple(files), original_demos=tuple(tuple(chosen[p]) for p in files),
         pair_index=train_pairs, embeddings=embeddings,
         steps=int(steps), batch_size=int(batch_size), lr=float(lr), warmup_steps=int(warmup_steps),
         ema_decay=float(ema_decay), seed=int(seed), threads=int(threads), device=device,

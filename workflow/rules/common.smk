@@ -24,7 +24,7 @@ wildcard_constraints:
     task=r"[A-Za-z0-9_]+",
     cell="|".join(CELLS),
     arch="prefix|cross",
-    method="standard|ect_data|ect_loss|original_ect_loss",
+    method="standard|ect_data|ect_loss|original_ect_loss|ect_obj_data|ect_obj_loss",
     scale=r"\d+",
     seed=r"\d+",
 

@@ -74,6 +74,80 @@ rule counterpart_yield:
         "../scripts/counterpart_yield.py"
 
 
+# ---- object-centric counterparts (ectlab.data.object_centric, issue 38): fixtures stay, the
+# named object moves; the counterparts of methods ect_obj_data / ect_obj_loss.  Their own
+# files and pair index, so adding or changing them never reruns the mirror stage's jobs.
+
+OBJECT_PAIR_INDEX = "results/counterparts_obj/pair_index.csv"
+
+
+def object_constructions(suite):
+    """The configured object-centric constructions of `suite` as plain dicts (tracked as params)."""
+    return [dict(c) for c in config["counterparts"]["object_centric"].get(suite, [])]
+
+
+def object_counterpart_paths(kind):
+    ext = {"demos": ".hdf5", "pairs": "_pairs.csv", "summary": "_summary.json"}[kind]
+    return [f"results/counterparts_obj/{s}/{t}{ext}" for s, t in suite_tasks() if object_constructions(s)]
+
+
+rule object_counterparts:
+    """Move the named object of each demo of one task (fixtures stay), translate the pick
+    segment with it, replay, keep successes."""
+    input:
+        "results/demos/{suite}/{task}.hdf5",
+    output:
+        demos="results/counterparts_obj/{suite}/{task}.hdf5",
+        pairs="results/counterparts_obj/{suite}/{task}_pairs.csv",
+        summary="results/counterparts_obj/{suite}/{task}_summary.json",
+    log:
+        "results/logs/object_counterparts/{suite}/{task}.log",
+    benchmark:
+        "results/benchmarks/object_counterparts/{suite}/{task}.tsv"
+    threads: config["resources"]["counterpart_threads"]
+    resources:
+        mem_mb=2000,
+        runtime=120,
+    params:
+        code=code("object_counterparts.py"),
+        constructions=lambda wc: object_constructions(wc.suite),
+        seed=config["seed"],
+        max_sources=config["counterparts"]["max_sources_per_task"],
+        replay_step_factor=config["counterparts"]["object_replay_step_factor"],
+        replay_step_margin=config["counterparts"]["replay_step_margin"],
+        **sim_params(),
+    script:
+        "../scripts/object_counterparts.py"
+
+
+rule object_pair_index:
+    """One row per kept object-centric five-tuple, read by methods ect_obj_data / ect_obj_loss."""
+    input:
+        object_counterpart_paths("pairs"),
+    output:
+        OBJECT_PAIR_INDEX,
+    log:
+        "results/logs/object_pair_index.log",
+    params:
+        code=code("pair_index.py"),
+    script:
+        "../scripts/pair_index.py"
+
+
+rule object_counterpart_yield:
+    """Attempted / kept / yield by suite x object-centric construction."""
+    input:
+        object_counterpart_paths("summary"),
+    output:
+        **outputs("object_counterpart_yield"),
+    log:
+        "results/logs/object_counterpart_yield.log",
+    params:
+        code=code("counterpart_yield.py"),
+    script:
+        "../scripts/counterpart_yield.py"
+
+
 rule counterpart_separability:
     """Visual separability of each construction: a pixel classifier's cross-validated recall
     of the branch from the t = 0 agent view, and the between / within pixel-distance ratio."""

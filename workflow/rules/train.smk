@@ -86,6 +86,11 @@ def natural_pairs_input(wc):
     return {"natural": natural_pairs_path(wc.scale)} if wc.method == "original_ect_loss" else {}
 
 
+def object_pairs_input(wc):
+    """The object-centric pair index, for methods ect_obj_data / ect_obj_loss only."""
+    return {"object_pairs": OBJECT_PAIR_INDEX} if wc.method in ("ect_obj_data", "ect_obj_loss") else {}
+
+
 rule natural_pairs:
     """Natural pairs among one scale's training pool (ectlab.training.natural_pairs): same
     instruction, different layout, a seeded partner per demo, aligned by a linear time warp;
@@ -111,6 +116,7 @@ rule train:
     """Train one policy: (arch, method, data scale, seed)."""
     input:
         unpack(natural_pairs_input),
+        unpack(object_pairs_input),
         demos=all_demo_paths,
         subsets="results/subsets/subsets.json",
         embeddings="results/language/embeddings.npz",

@@ -11,7 +11,7 @@ summary = train_grid_job(
     arch=p.arch, method=p.method, scale=p.scale, seed=p.seed,
     demo_files=list(snakemake.input.demos), subsets=snakemake.input.subsets,
     embeddings=snakemake.input.embeddings, pair_index=snakemake.input.pairs,
-    natural_pairs=snakemake.input.get("natural"),
+    natural_pairs=snakemake.input.get("natural"), object_pairs=snakemake.input.get("object_pairs"),
     image_size=p.image_size, steps=p.steps, batch_size=p.batch_size, lr=p.lr,
     warmup_steps=p.warmup_steps, ema_decay=p.ema_decay, horizon=p.horizon,
     checkpoint_every=p.checkpoint_every, device=p.device, threads=snakemake.threads,
