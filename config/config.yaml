@@ -61,6 +61,20 @@ counterparts:            # ECT data: mirrored / shifted counterparts, replayed a
       - {name: mirror_y, mirror: y, shift: [0.0, 0.0]}
       - {name: shift_left, mirror: null, shift: [0.0, 0.06]}
       - {name: mirror_y_shift_front, mirror: y, shift: [0.06, 0.0]}
+  object_centric:        # ECT data that break the layout cue (ectlab.data.object_centric; methods ect_obj_data /
+                         # ect_obj_loss): the fixtures stay, the named object is drawn elsewhere (>= min_shift from
+                         # its source, >= keep_away from every other item's nominal slot, i.e. never where a Swap
+                         # puts it), the pick segment is translated with it, replayed and kept if the goal holds.
+                         # object_shuffle also redraws the other objects, so the named one must be told by its look.
+                         # Single-stage pick-and-place tasks only (a drawer or a push task gets none).
+    spatial:
+      - {name: object_shift, copies: 1, min_shift: 0.08, keep_away: 0.06, others: fixed}
+      - {name: object_shuffle, copies: 2, min_shift: 0.08, keep_away: 0.06, others: shuffle}
+    goal:
+      - {name: object_shift, copies: 1, min_shift: 0.08, keep_away: 0.06, others: fixed}
+      - {name: object_shuffle, copies: 2, min_shift: 0.08, keep_away: 0.06, others: shuffle}
+  object_replay_step_factor: null   # object-centric replays get the full 900-step budget (a moved object's
+                                    # path is longer than its source's)
 
 training:                # the flow-matching policies (paper Sec. 5.1, App. A, G.1, G.3)
   demos_per_task: 20     # originals per task in the 100% pool (seeded nested subset; null: all)
@@ -120,6 +134,15 @@ eval:                    # perturbation-cell evaluation (LIBERO-PRO protocol, pa
   torch_threads: 1       # inference threads (1 is fastest for this small policy on 2 cores)
   threads: 1             # Snakemake threads per evaluation job
   mem_mb: 3000           # memory per evaluation job
+  posgen:                # position-generalization curve (issue 38 item 3; ectlab.eval.posgen): a DEVELOPMENT
+                         # cell family (levers are chosen on it, never on swap/task); target `posgen`
+    distances_cm: [0, 2, 4, 8, 12, 16]  # displacement of the moved item from the id cell's base scene (0 = id)
+    episodes_per_task: 2 # episodes per task, family and distance (paired: episode i shares its base scene)
+    targets: [object, place]  # object: the named object moved, fixtures held; place: the destination fixture moved
+    models: main_prefix  # main_prefix: the prefix models at stats.main_scale (9 here); main: + cross; all: the grid
+    in_all: false        # not part of `all`: about 1.3 CPU-s per episode, 144 episodes (12 task-families x 6
+                         # distances x 2) = ~3 CPU-minutes per model, ~28 for the 9 models (measured, see
+                         # ectlab.eval.posgen); `snakemake posgen` builds it
 
 stats:                   # statistics of the paper tables and figures (paper App. I)
   bootstrap: 1000        # hierarchical-bootstrap replicates B (seeds, then rollouts)
