@@ -44,6 +44,7 @@ include: "workflow/rules/export.smk"
 include: "workflow/rules/mech.smk"    # target `mech` (not part of `all`)
 include: "workflow/rules/layout.smk"  # target `layout_study` (part of `all` unless layout_study.in_all is false)
 include: "workflow/rules/rl.smk"      # target `rl` (not part of `all`)
+include: "workflow/rules/posgen.smk"  # target `posgen` (part of `all` only with eval.posgen.in_all)
 
 
 rule all:
@@ -78,6 +79,7 @@ rule all:
         paper_figure_paths(),
         "results/tables/provenance.json",
         rules.layout_study.input if config["layout_study"]["in_all"] else [],
+        rules.posgen.input if config["eval"]["posgen"]["in_all"] else [],
     default_target: True
 
 

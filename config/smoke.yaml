@@ -52,6 +52,9 @@ eval:
   probe_episodes_per_rule: 1
   n_envs: 4
   horizon: 20
+  posgen:                # position-generalization curve: two distances, one episode each
+    distances_cm: [0, 8]
+    episodes_per_task: 1
 
 mech:
   tasks: 3

@@ -86,6 +86,7 @@ _LIST = [
     _figure("scenes", 1, "scenes_figure", "ectlab.data.figures:scenes_figure"),
     # ---- stage 2: counterparts
     _table("counterpart_yield", 2, "counterpart_yield", "ectlab.data.counterparts:yield_table"),
+    _table("object_counterpart_yield", 2, "object_counterpart_yield", "ectlab.data.counterparts:yield_table"),
     _table("counterpart_separability", 2, "counterpart_separability", "ectlab.data.separability:separability_table"),
     _figure("conditional_support", 2, "conditional_support_figure", "ectlab.data.figures:conditional_support_figure"),
     _figure("counterpart_filmstrip", 2, "counterpart_filmstrip", "ectlab.data.figures:counterpart_filmstrip"),
@@ -103,6 +104,9 @@ _LIST = [
     _table("stress_probe", 4, "stress_table", "ectlab.eval.pipeline:stress_table", TABLE_EXTS),
     _table("probe_labels", 4, "probe_table", "ectlab.eval.probes:probe_label_table", TABLE_EXTS),
     _table("external_policies", 4, "external_table", "ectlab.eval.external:external_table"),
+    _table("position_curve", 4, "posgen_table", "ectlab.eval.posgen:position_curve_table"),
+    _figure("position_curve_figure", 4, "posgen_table", "ectlab.eval.posgen:position_curve_figure",
+            file="position_curve"),
     # ---- stage 5: the paper's tables and figures
     _paper_table("five_cell", "five_cell", ("records", "replay"), ("alpha",),
                  "Success (%) per suite, model and cell: mean over training seeds, +- seed SD, "
