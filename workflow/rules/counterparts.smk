@@ -148,6 +148,21 @@ rule object_counterpart_yield:
         "../scripts/counterpart_yield.py"
 
 
+rule object_counterpart_separability:
+    """Visual separability of each object-centric construction (as counterpart_separability)."""
+    input:
+        OBJECT_PAIR_INDEX,
+    output:
+        **outputs("object_counterpart_separability"),
+    log:
+        "results/logs/object_counterpart_separability.log",
+    params:
+        code=code("counterpart_separability.py"),
+        alpha=config["stats"]["alpha"],
+    script:
+        "../scripts/counterpart_separability.py"
+
+
 rule counterpart_separability:
     """Visual separability of each construction: a pixel classifier's cross-validated recall
     of the branch from the t = 0 agent view, and the between / within pixel-distance ratio."""
