@@ -303,6 +303,78 @@ def test_layout_distance_and_swap_coverage():
     assert s.within_id_scale_transformed == 0.0 and s.n_swap == 2
 
 
+def _bowls(a, b, plate=(0.1, 0.0)):
+    """A Spatial-like layout: two identical bowls at ``a`` and ``b`` and a plate."""
+    return {"bowl_a": [a[0], a[1], 0.0], "bowl_b": [b[0], b[1], 0.0], "plate": [plate[0], plate[1], 0.0]}
+
+
+BOWL_LOOKS = {"bowl_a": "object:bowl:white:1:none", "bowl_b": "object:bowl:white:1:none",
+              "plate": "fixture:plate:default"}
+
+
+def test_identical_bowls_swapped_are_at_distance_zero_under_permutation_matching():
+    train = _bowls((0.0, 0.1), (0.0, -0.1))
+    swapped = _bowls((0.0, -0.1), (0.0, 0.1))           # the two bowls exchanged
+    # by name each bowl moved 0.2 m, the plate 0: mean 0.4 / 3
+    assert S.layout_distance(swapped, train) == pytest.approx(0.4 / 3)
+    assert S.match_layouts(swapped, train, BOWL_LOOKS) == (pytest.approx(0.0), True)
+    # bowls that look different are matched by name, even with looks
+    looks = dict(BOWL_LOOKS, bowl_b="object:bowl:red:1:none")
+    assert S.match_layouts(swapped, train, looks) == (pytest.approx(0.4 / 3), False)
+    # a near-swap: bowls 1 cm off their exchanged places -> the best permutation, 2 cm / 3
+    near = _bowls((0.0, -0.09), (0.0, 0.09))
+    d, perm = S.match_layouts(near, train, BOWL_LOOKS)
+    assert d == pytest.approx(0.02 / 3) and perm
+    # the exchanged entities alone: only the two bowls enter the mean
+    assert S.layout_distance(near, train, BOWL_LOOKS, only=["bowl_a", "bowl_b"]) == pytest.approx(0.01)
+    assert S.layout_distance(near, train, only=["bowl_a", "bowl_b"]) == pytest.approx(0.19)
+    # the look keys come from the stored scene: same type and default look -> same key
+    scene = json.dumps({"fixtures": [{"name": "plate", "type": "plate", "pos": [0.1, 0], "yaw": 0, "color": None}],
+                        "objects": [{"name": n, "type": "bowl", "pos": [0, 0], "yaw": 0, "appearance": None}
+                                    for n in ("bowl_a", "bowl_b")], "environment": {}})
+    lk = S.entity_looks(scene)
+    assert lk["bowl_a"] == lk["bowl_b"] != lk["plate"]
+
+
+def test_nearest_counterpart_per_construction_and_episode_table():
+    train = _bowls((0.0, 0.1), (0.0, -0.1))
+    orig = pd.DataFrame({"suite": "spatial", "task": "t0", "layout": [train], "looks": [BOWL_LOOKS]})
+    # two constructions, names read from the data: "flip" puts the bowls 3 cm off the Swap state's
+    # bowl places but each where the *other* bowl is, "shift" 6 cm off by name (plate moved 0.1 m in both)
+    trans = pd.DataFrame({"suite": "spatial", "task": "t0", "looks": [BOWL_LOOKS] * 3,
+                          "transform": ["shift", "flip", "flip"],
+                          "layout": [_bowls((0.06, -0.1), (0.06, 0.1), plate=(0.2, 0.0)),
+                                     _bowls((0.03, 0.1), (0.03, -0.1), plate=(0.2, 0.0)),
+                                     _bowls((0.3, 0.3), (0.3, -0.3), plate=(0.2, 0.0))]})
+    swap = pd.DataFrame({"suite": "spatial", "task": "t0", "episode": [0], "looks": [BOWL_LOOKS],
+                         "swapped": [["bowl_a", "bowl_b"]], "layout": [_bowls((0.0, -0.1), (0.0, 0.1))]})
+    d = S.swap_distances(swap, orig, trans)
+    r = d.iloc[0]
+    assert [c for c in d.columns if c.startswith("cp_")] == ["cp_flip", "cp_shift"]
+    assert r.cp_flip == pytest.approx((0.03 + 0.03 + 0.1) / 3) and r.cp_shift == pytest.approx((0.06 + 0.06 + 0.1) / 3)
+    assert r.to_transformed == pytest.approx(r.cp_flip) and r.to_original == pytest.approx(0.0)
+    assert bool(r.permuted) is True                                   # flip is nearest with the bowls exchanged
+    assert r.exchanged == "bowl_a+bowl_b" and r.exchanged_to_transformed == pytest.approx(0.03)
+    assert r.by_name_to_original == pytest.approx(0.4 / 3)            # by name the swap looks far
+    assert r.by_name_to_transformed == pytest.approx(r.cp_shift)      # and by name shift is nearest
+    by_name = S.swap_distances(swap, orig, trans, matching="name").iloc[0]
+    assert by_name.to_original == pytest.approx(0.4 / 3)
+    # success of every model on the episode, over its seeds
+    rec = frame(episodes("prefix", "ect_data", 100, 0, "spatial", "swap", 1, 1, task="t0"),
+                episodes("prefix", "ect_data", 100, 1, "spatial", "swap", 0, 1, task="t0"),
+                episodes("prefix", "standard", 100, 0, "spatial", "swap", 0, 1, task="t0"))
+    per = S.swap_coverage_episodes(d, rec)
+    p = per.iloc[0]
+    assert (p.k_prefix_ect_data_100, p.n_prefix_ect_data_100, p.k_prefix_standard_100) == (1, 2, 0)
+    disp = S.swap_coverage_episodes_display(per)
+    assert disp.iloc[0]["prefix ECT data"] == "1/2" and disp.iloc[0]["To flip (cm)"] == "5.3"
+    s = S.swap_coverage(d).iloc[0]
+    assert s.median_to_original_cm == pytest.approx(0.0) and s.permuted_share == 1.0
+    assert s.median_to_transformed_cm == pytest.approx(round(100 * 0.16 / 3, 4))
+    assert s.median_by_name_to_transformed_cm == pytest.approx(round(100 * 0.22 / 3, 4))
+    assert s.median_exchanged_to_transformed_cm == pytest.approx(3.0)
+
+
 def _write_layout_files(root):
     """A demo file, a counterpart file and ID / Swap episode files in the workflow's layouts."""
     def scene(y):
@@ -350,6 +422,60 @@ def test_swap_coverage_from_files(tmp_path):
     assert r.median_to_original_cm == pytest.approx(100 * (0.30 + 0.29) / 2 / 2)
     assert r.min_to_transformed_cm == pytest.approx(100 * 0.07 / 2)
     assert "\\toprule" in open(out["tex"]).read()
+
+
+def test_swap_coverage_from_files_matches_look_alikes_and_adds_success(tmp_path):
+    """Stored scenes with two identical bowls: a Swap that exchanges them is at distance 0 from
+    the demo it came from once the look-alikes are matched, the counterpart's construction is
+    read from its ``transform`` attribute, and the episode table carries the records' success."""
+    def scene(a, b):
+        return json.dumps({"fixtures": [{"name": "plate", "type": "plate", "pos": [0.1, 0.0], "yaw": 0.0,
+                                         "color": None}],
+                           "objects": [{"name": "bowl_a", "type": "bowl", "pos": list(a), "yaw": 0.0,
+                                        "appearance": None},
+                                       {"name": "bowl_b", "type": "bowl", "pos": list(b), "yaw": 0.0,
+                                        "appearance": None}], "environment": {}})
+
+    def lay(a, b):
+        return json.dumps(_bowls(a, b))
+    demo, cp = tmp_path / "spatial_00.hdf5", tmp_path / "cp_spatial_00.hdf5"
+    with h5py.File(demo, "w") as f:
+        f.attrs.update(suite="spatial", task="spatial_00")
+        g = f.create_group("data/demo_0")
+        g.attrs.update(layout=lay((0.0, 0.1), (0.0, -0.1)), scene=scene((0.0, 0.1), (0.0, -0.1)))
+    with h5py.File(cp, "w") as f:
+        f.attrs.update(suite="spatial", task="spatial_00", source_file=demo.name)
+        g = f.create_group("data/demo_0")
+        g.attrs.update(source_demo="demo_0", transform="mirror_x", layout=lay((0.05, 0.1), (0.05, -0.1)),
+                       scene=scene((0.05, 0.1), (0.05, -0.1)))
+    eps = []
+    for cell, (a, b), info in (("id", ((0.0, 0.1), (0.0, -0.1)), {}),
+                               ("swap", ((0.0, -0.1), (0.0, 0.1)), {"swapped": ["bowl_a", "bowl_b"]})):
+        p = tmp_path / f"{cell}.hdf5"
+        with h5py.File(p, "w") as f:
+            f.attrs["kind"] = "ectlab_eval_episodes"
+            g = f.create_group("episodes/ep_000000")
+            g.attrs.update(suite="spatial", task="spatial_00", cell=cell, episode=0, scene=scene(a, b),
+                           info=json.dumps(info))
+        eps.append(str(p))
+    lay_ = S.read_layouts(episode_files=eps, demo_files=[demo], counterpart_files=[cp])
+    assert list(lay_["transformed"]["transform"]) == ["mirror_x"]
+    assert list(lay_["episodes"].swapped) == [None, ["bowl_a", "bowl_b"]]
+    rec = tmp_path / "rec.parquet"
+    frame(episodes("prefix", "standard", 100, 0, "spatial", "swap", 0, 1),
+          episodes("prefix", "standard", 100, 1, "spatial", "swap", 1, 1)).drop(columns=["traj"]).to_parquet(rec)
+    out = {k: str(tmp_path / f"swap.{k}") for k in ("csv", "md", "tex")}
+    per_out = {k: str(tmp_path / f"per.{k}") for k in ("csv", "md", "tex")}
+    t = S.make_swap_coverage(outputs=out, episode_files=eps, demo_files=[demo], counterpart_files=[cp],
+                             episodes_outputs=per_out, records=[str(rec)])
+    r = t.iloc[0]
+    assert r.median_to_original_cm == pytest.approx(0.0) and r.within_id_scale_original == 1.0
+    assert r.median_by_name_to_transformed_cm == pytest.approx(round(100 * 2 * math.hypot(0.05, 0.2) / 3, 4))
+    assert "best permutation" in open(out["tex"]).read()
+    per = pd.read_csv(per_out["csv"])
+    assert len(per) == 1 and per.cp_mirror_x.iloc[0] == pytest.approx(round(0.1 / 3, 4))
+    assert (per.k_prefix_standard_100.iloc[0], per.n_prefix_standard_100.iloc[0]) == (1, 2)
+    assert bool(per.permuted.iloc[0]) and "1/2" in open(per_out["md"]).read()
 
 
 # ----------------------------------------------------------------------------- output writers

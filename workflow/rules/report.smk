@@ -49,9 +49,11 @@ for _a in paper_tables():
 
 
 rule paper_table_swap_coverage:
-    """Layout distance of every Swap state to the nearest original / ECT training layout."""
+    """Layout distance of every Swap state to the nearest original / ECT training layout (look-alikes
+    matched in the best permutation), and per Swap episode beside every model's success on it."""
     input:
         episodes=[episode_path(s, c) for s in SUITES for c in ("swap", "id") if c in EVAL["cells"]],
+        records=all_eval_paths() + replay_eval_paths(),
         demos=all_demo_paths,
         counterparts=all_counterpart_paths("demos"),
         pair_index="results/counterparts/pair_index.csv",
