@@ -83,6 +83,8 @@ training:                # the flow-matching policies (paper Sec. 5.1, App. A, G
     - {arch: prefix, method: standard, scale: 100, seeds: [0, 1, 42]}
     - {arch: prefix, method: ect_data, scale: 100, seeds: [0, 1, 42]}
     - {arch: prefix, method: ect_loss, scale: 100, seeds: [0, 1, 42]}   # ECT data + ECT loss
+    - {arch: prefix, method: ect_obj_loss, scale: 100, seeds: [0, 1, 42]}   # the same on the object-centric
+                         # counterparts (counterparts.object_centric) instead of the mirrors (issue 38)
     - {arch: prefix, method: standard, scale: 50, seeds: [0]}           # data-scale sweep
     - {arch: prefix, method: standard, scale: 25, seeds: [0]}
     - {arch: cross, method: standard, scale: 100, seeds: [0]}           # GR00T-like family
@@ -140,9 +142,13 @@ eval:                    # perturbation-cell evaluation (LIBERO-PRO protocol, pa
     episodes_per_task: 2 # episodes per task, family and distance (paired: episode i shares its base scene)
     targets: [object, place]  # object: the named object moved, fixtures held; place: the destination fixture moved
     models: main_prefix  # main_prefix: the prefix models at stats.main_scale (9 here); main: + cross; all: the grid
-    in_all: false        # not part of `all`: about 1.3 CPU-s per episode, 144 episodes (12 task-families x 6
-                         # distances x 2) = ~3 CPU-minutes per model, ~28 for the 9 models (measured, see
-                         # ectlab.eval.posgen); `snakemake posgen` builds it
+    in_all: true         # part of `all` (false: only `snakemake posgen`). Measured at 19391f1 on the shared 2-core
+                         # machine: 144 episodes per model (12 task-families x 6 distances x 2; goal_00 has no
+                         # object to move, Goal's push none of these 5 tasks) cost 70 CPU-s for an untrained
+                         # default-recipe prefix policy (every episode runs its full horizon: an upper bound;
+                         # spatial 13 s / 48, goal 57 s / 96), so ~11 CPU-minutes for the 9 models plus ~2 of
+                         # job start-up, about 4% of the ~305 CPU-minutes of `all`; `models: all` adds the 4
+                         # other grid models (~6 more)
 
 stats:                   # statistics of the paper tables and figures (paper App. I)
   bootstrap: 1000        # hierarchical-bootstrap replicates B (seeds, then rollouts)

@@ -52,9 +52,10 @@ eval:
   probe_episodes_per_rule: 1
   n_envs: 4
   horizon: 20
-  posgen:                # position-generalization curve: two distances, one episode each
-    distances_cm: [0, 8]
-    episodes_per_task: 1
+  posgen:                # position-generalization curve: two distances, one episode each; not in the smoke
+    distances_cm: [0, 8] # `all` (keeps the end-to-end test's job count): `snakemake posgen --configfile
+    episodes_per_task: 1 # config/smoke.yaml` builds it
+    in_all: false
 
 mech:
   tasks: 3
