@@ -57,6 +57,8 @@ rule all:
         "results/tables/counterpart_yield.md",
         "results/tables/counterpart_separability.csv",
         "results/tables/counterpart_separability.md",
+        "results/tables/object_counterpart_yield.md",
+        "results/tables/object_counterpart_separability.md",
         "results/figures/conditional_support.png",
         "results/figures/counterpart_filmstrip.png",
         all_model_paths(),

@@ -216,5 +216,7 @@ rule counterparts_all:
         rules.pair_index.output,
         rules.counterpart_yield.output,
         rules.counterpart_separability.output,
+        rules.object_counterpart_yield.output,
+        rules.object_counterpart_separability.output,
         rules.conditional_support_figure.output,
         rules.counterpart_filmstrip.output,
