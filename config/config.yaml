@@ -139,16 +139,15 @@ eval:                    # perturbation-cell evaluation (LIBERO-PRO protocol, pa
   posgen:                # position-generalization curve (issue 38 item 3; ectlab.eval.posgen): a DEVELOPMENT
                          # cell family (levers are chosen on it, never on swap/task); target `posgen`
     distances_cm: [0, 2, 4, 8, 12, 16]  # displacement of the moved item from the id cell's base scene (0 = id)
-    episodes_per_task: 2 # episodes per task, family and distance (paired: episode i shares its base scene)
+    episodes_per_task: 5 # episodes per task, family and distance (paired: episode i shares its base scene)
     targets: [object, place]  # object: the named object moved, fixtures held; place: the destination fixture moved
-    models: main_prefix  # main_prefix: the prefix models at stats.main_scale (9 here); main: + cross; all: the grid
+    models: main_prefix  # main_prefix: the prefix models at stats.main_scale (12 here); main: + cross; all: the grid
     in_all: true         # part of `all` (false: only `snakemake posgen`). Measured at 19391f1 on the shared 2-core
-                         # machine: 144 episodes per model (12 task-families x 6 distances x 2; goal_00 has no
-                         # object to move, Goal's push none of these 5 tasks) cost 70 CPU-s for an untrained
-                         # default-recipe prefix policy (every episode runs its full horizon: an upper bound;
-                         # spatial 13 s / 48, goal 57 s / 96), so ~11 CPU-minutes for the 9 models plus ~2 of
-                         # job start-up, about 4% of the ~305 CPU-minutes of `all`; `models: all` adds the 4
-                         # other grid models (~6 more)
+                         # machine with 2 episodes: 144 episodes per model (12 task-families x 6 distances x 2;
+                         # goal_00 has no object to move, Goal's push none of these 5 tasks) cost 70 CPU-s for an
+                         # untrained default-recipe prefix policy (every episode runs its full horizon: an upper
+                         # bound). With 5 episodes (360 per model) ~3 CPU-minutes per model, ~35 for the 12
+                         # models: about 11% of the ~305 CPU-minutes of `all`
 
 stats:                   # statistics of the paper tables and figures (paper App. I)
   bootstrap: 1000        # hierarchical-bootstrap replicates B (seeds, then rollouts)
