@@ -104,9 +104,48 @@ def n_tasks(cfg: dict, suite: str) -> int:
     return int(n)
 
 
+def _nonfinite_keys(value, path: list) -> list[str]:
+    """Keys whose value is a NaN or infinite number (JSON schema's bounds pass NaN: every
+    comparison with it is false), anywhere in the config, lists included."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return [f"config key {_key_path(path)!r}: {value!r} is not a finite number"]
+    if isinstance(value, dict):
+        return [p for k, v in value.items() for p in _nonfinite_keys(v, path + [k])]
+    if isinstance(value, list):
+        return [p for i, v in enumerate(value) for p in _nonfinite_keys(v, path + [i])]
+    return []
+
+
+def _factory_problems(cfg: dict) -> list[str]:
+    """``external_policies`` factories whose module cannot be found, caught before any job
+    starts rather than inside ``evaluate_external``.  Only the module is located
+    (``importlib.util.find_spec``: parent packages are imported, the module itself is not
+    run); a missing attribute is still reported by the job, by path and name."""
+    import importlib.util
+
+    problems = []
+    for i, pol in enumerate(cfg.get("external_policies") or []):
+        spec = pol.get("factory")
+        if not spec:
+            continue
+        mod_name = spec.split(":", 1)[0]
+        try:
+            found = importlib.util.find_spec(mod_name) is not None
+        except (ImportError, ValueError) as exc:  # a parent package is missing or broken
+            found, why = False, f": {exc}"
+        else:
+            why = ""
+        if not found:
+            problems.append(
+                f"config key 'external_policies[{i}].factory': module {mod_name!r} of {spec!r} "
+                f"cannot be imported{why or ' (not found on the Python path)'}"
+            )
+    return problems
+
+
 def _semantic_checks(cfg: dict) -> list[str]:
     """Cross-field constraints that JSON schema cannot express."""
-    problems = []
+    problems = _nonfinite_keys(cfg, []) + _factory_problems(cfg)
     sim = cfg["sim"]
     substeps = 1.0 / (sim["control_hz"] * sim["physics_dt"])
     if substeps < 1 or not math.isclose(substeps, round(substeps), rel_tol=0, abs_tol=1e-6):

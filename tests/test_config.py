@@ -242,3 +242,37 @@ def test_n_exec_cannot_exceed_the_chunk_length():
                                           r"the chunk length training.horizon=16"):
         validate_config({"eval": {"n_exec": 20}})
     assert validate_config({"eval": {"n_exec": 16}})["eval"]["n_exec"] == 16
+
+
+def test_non_finite_numbers_are_rejected_by_key():
+    # the schema's bounds never reject NaN (every comparison with it is false)
+    nan = float("nan")
+    with pytest.raises(ConfigError, match=r"config key 'demos.layout_noise': nan is not a finite number"):
+        validate_config({"demos": {"layout_noise": nan}})
+    with pytest.raises(ConfigError, match=r"config key 'eval.posgen.distances_cm\[1\]': nan is not a finite number"):
+        validate_config({"eval": {"posgen": {"distances_cm": [0, nan]}}})
+    # a key without bounds (the policy recipe's guidance weight has a minimum only)
+    with pytest.raises(ConfigError, match=r"config key 'training.recipe.policy.guidance_weight': inf is not a finite"):
+        validate_config({"training": {"recipe": {"policy": {"guidance_weight": float("inf")}}}})
+    for v in (float("inf"), float("-inf")):   # bounded keys: the schema's range names the key
+        with pytest.raises(ConfigError, match=r"config key 'demos.layout_noise'"):
+            validate_config({"demos": {"layout_noise": v}})
+
+
+def test_nan_from_yaml_is_rejected_by_the_cli(tmp_path, capsys):
+    from ectlab.config import main
+    p = tmp_path / "nan.yaml"
+    p.write_text("demos:\n  layout_noise: .nan\n")
+    assert main(["check", "-q", str(p)]) == 1
+    assert "config key 'demos.layout_noise': nan is not a finite number" in capsys.readouterr().err
+
+
+def test_an_external_factory_that_cannot_be_imported_is_rejected_before_any_job():
+    with pytest.raises(ConfigError, match=r"config key 'external_policies\[1\]\.factory': module 'no.such.module'"):
+        validate_config({"external_policies": [
+            {"name": "oracle", "factory": "ectlab.eval.external:oracle_policy"},
+            {"name": "bad", "factory": "no.such.module:fn"}]})
+    with pytest.raises(ConfigError, match=r"module 'ectlab.no_such_module'"):
+        validate_config({"external_policies": [{"name": "bad", "factory": "ectlab.no_such_module:fn"}]})
+    cfg = validate_config({"external_policies": [{"name": "oracle", "factory": "ectlab.eval.external:oracle_policy"}]})
+    assert cfg["external_policies"][0]["factory"] == "ectlab.eval.external:oracle_policy"

@@ -141,13 +141,13 @@ def test_config_entries_are_a_factory_or_a_remote():
     from ectlab.config import ConfigError, validate_config
     entry = {"name": "pi0", "remote": "ws://127.0.0.1:8000", "timeout": 5, "api_key_env": "PI0_KEY",
              "keys": {"image": "agentview_rgb", "state": ["ee_pos", "gripper_qpos"], "prompt": "instruction"}}
-    cfg = validate_config({"external_policies": [entry, {"name": "oracle", "factory": "a.b:c"}]})
+    cfg = validate_config({"external_policies": [entry, {"name": "oracle", "factory": "ectlab.eval.external:oracle_policy"}]})
     spec, kw = X.external_spec(cfg["external_policies"][0])
     assert spec == "ectlab.eval.remote:remote_policy"
     assert kw == {"url": "ws://127.0.0.1:8000", "keys": entry["keys"], "timeout": 5, "api_key_env": "PI0_KEY"}
     pol = X.make_policy(spec, kw)                         # built without connecting
     assert isinstance(pol, RemotePolicy) and pol.keymap.keys["state"] == ("ee_pos", "gripper_qpos")
-    assert X.external_spec(cfg["external_policies"][1]) == ("a.b:c", {})
+    assert X.external_spec(cfg["external_policies"][1]) == ("ectlab.eval.external:oracle_policy", {})
     for bad in ({"name": "x", "remote": "ws://a:1", "factory": "a.b:c"}, {"name": "x", "remote": "http://a:1"},
                 {"name": "x", "remote": "ws://a:1", "keys": {"img": "rgb"}}, {"name": "x", "factory": "a.b:c",
                                                                               "timeout": 3}, {"name": "x"}):
@@ -383,6 +383,25 @@ def test_a_failing_served_policy_sends_its_traceback(served):
         pol.act(batch_obs(2), ["a", "b"], keys=[(k, 1) for k, _ in keys])
     time.sleep(0.2)
     assert any("error: ValueError: the policy broke on purpose" in ln for ln in srv.lines), srv.lines
+
+
+def test_a_non_finite_state_or_action_is_refused_not_served(served):
+    # a NaN state used to come back as a (H, 7) chunk of NaN, with no error
+    msg = wire.KeyMap().encode(batch_obs(1), ["x"])[0]
+    msg["observation/state"] = np.full_like(msg["observation/state"], np.nan)
+    with pytest.raises(wire.WireError, match=r"'observation/state': non-finite values \(NaN or inf\) in the state"):
+        wire.KeyMap().decode(msg)
+    srv = served(Constant())
+    obs = batch_obs(2)
+    obs["ee_pos"][1, 0] = np.inf
+    keys = [("goal/goal_01/id/0", 0), ("goal/goal_01/id/1", 0)]
+    with pytest.raises(RemotePolicyError, match=r"(?s)answered with an error.*non-finite values \(NaN or inf\) "
+                                                r"in the state of batch rows \[1\]"):
+        RemotePolicy(srv.url, requests="batched").act(obs, ["a", "b"], keys=keys)
+    assert RemotePolicy(srv.url).act(batch_obs(2), ["a", "b"], keys=keys).shape == (2, 4, 7)   # still serving
+    bad = served(Constant(value=np.nan))
+    with pytest.raises(RemotePolicyError, match=r"(?s)policy.act returned non-finite actions"):
+        RemotePolicy(bad.url).act(batch_obs(1), ["a"], keys=keys[:1])
 
 
 # ----------------------------------------------------------------------------- openpi's own client

@@ -106,6 +106,8 @@ class PolicyServer:
             a = a.astype(np.float32)
         if a.ndim != 3 or a.shape[0] != len(texts):
             raise ValueError(f"policy.act returned shape {a.shape} for a batch of {len(texts)}; expected (B, H, A)")
+        if not np.isfinite(a).all():             # evaluation refuses such actions too: never send them
+            raise ValueError("policy.act returned non-finite actions (NaN or inf) for a finite observation")
         return a
 
     @staticmethod

@@ -182,6 +182,12 @@ class KeyMap:
                 a = a.reshape(b, -1)
                 if a.shape[1] != sum(dims):
                     raise WireError(f"{k!r}: a {a.shape[1]}-d vector, the key map's {list(v)} make {sum(dims)}")
+                if a.dtype.kind not in "biuf":
+                    raise WireError(f"{k!r}: a state must be numeric, got dtype {a.dtype}")
+                if not np.isfinite(a).all():   # a NaN state would come back as a chunk of NaN actions
+                    rows = sorted({int(r) for r in np.argwhere(~np.isfinite(a))[:, 0]})
+                    raise WireError(f"{k!r}: non-finite values (NaN or inf) in the state"
+                                    + (f" of batch rows {rows}" if batched else ""))
                 for p, part in zip(v, np.split(a.astype(np.float32), np.cumsum(dims)[:-1], axis=1)):
                     obs[p] = part
             else:
