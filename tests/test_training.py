@@ -397,6 +397,30 @@ def test_resume_starts_fresh_on_changed_input_content(demo_dir, emb, tmp_path):
     assert r["start_step"] == 0 and "finished" in r["fresh_reason"]
 
 
+def test_a_truncated_checkpoint_is_named_and_resume_starts_fresh(demo_dir, emb, tmp_path, capsys):
+    from ectlab.training.checkpoint import CheckpointError, load_policy
+    cfg = cfg_for(demo_dir, steps=3)
+    train(cfg, tmp_path / "run", embeddings=emb, max_steps=2)
+    ck = tmp_path / "run" / "policy.pt"
+    data = ck.read_bytes()
+    ck.write_bytes(data[: len(data) // 2])                  # a torn copy, as a full disk leaves it
+    with pytest.raises(CheckpointError, match=rf"checkpoint {ck} is unreadable \(truncated or corrupt\?\)"):
+        load_policy(ck)
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="junk.pt is unreadable"):
+        load_checkpoint(tmp_path / "junk.pt")
+    torch.save({"weights": torch.zeros(2)}, tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match="other.pt is not an ectlab policy checkpoint"):
+        load_checkpoint(tmp_path / "other.pt")
+    with pytest.raises(FileNotFoundError, match="missing.pt does not exist"):
+        load_checkpoint(tmp_path / "missing.pt")
+    r = train(cfg, tmp_path / "run", embeddings=emb)       # the resume point is derivable: train again
+    assert r["start_step"] == 0 and r["end_step"] == 3 and r["fresh_reason"].startswith("unreadable: checkpoint")
+    assert "not resumed (unreadable: checkpoint" in capsys.readouterr().out
+    straight = train(cfg, tmp_path / "straight", embeddings=emb)
+    _assert_same_state(load_checkpoint(ck)["model"], load_checkpoint(tmp_path / "straight" / "policy.pt")["model"])
+
+
 def test_checkpoint_roundtrip_and_outputs(demo_dir, emb, tmp_path):
     cfg = cfg_for(demo_dir, "standard", steps=3)
     train(cfg, tmp_path / "run", embeddings=emb)

@@ -11,7 +11,9 @@ mech, the layout and recipe studies and the server load policies from it.
 from __future__ import annotations
 
 import os
+import pickle
 import random
+import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -94,8 +96,25 @@ def _owned(obj):
     return obj
 
 
+class CheckpointError(RuntimeError):
+    """A ``policy.pt`` that cannot be read back (truncated, corrupt, or not a checkpoint)."""
+
+
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict:
-    return torch.load(path, map_location=map_location, weights_only=True)
+    """The checkpoint dict at ``path``; :class:`CheckpointError` naming the path if the file is
+    truncated or corrupt (torch's own message is an unpickling or zip error without it), or
+    holds something other than an ectlab checkpoint.  A missing file raises FileNotFoundError."""
+    if not Path(path).exists():
+        raise FileNotFoundError(f"checkpoint {os.fspath(path)} does not exist")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except (RuntimeError, EOFError, ValueError, OSError, pickle.UnpicklingError, zipfile.BadZipFile) as exc:
+        raise CheckpointError(f"checkpoint {os.fspath(path)} is unreadable (truncated or corrupt?): "
+                              f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from exc
+    if not isinstance(ckpt, dict) or "policy_config" not in ckpt or "model" not in ckpt:
+        raise CheckpointError(f"checkpoint {os.fspath(path)} is not an ectlab policy checkpoint "
+                              f"(no 'model' / 'policy_config' entries)")
+    return ckpt
 
 
 def load_policy(path: str | os.PathLike, use_ema: bool = True, device: str | torch.device = "cpu") -> FlowMatchingPolicy:

@@ -57,7 +57,7 @@ from ..seeding import derive_seed
 from .config import PAIRED_MODES, TrainConfig
 from .dataset import batch_to
 from .aux_targets import normalized_example_targets
-from .checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from .checkpoint import CheckpointError, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from .data import TrainingData, build_training_data
 from .flat_update import FlatUpdate
 from .losses import ect_pair_loss, standard_loss
@@ -311,8 +311,12 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
     fresh_reason = None
     ckpt = None
     if resume and ckpt_path.exists():
-        ckpt = load_checkpoint(ckpt_path)   # CPU: RNG states must stay CPU tensors
-        fresh_reason = resume_mismatch(ckpt, cfg, digests)
+        try:
+            ckpt = load_checkpoint(ckpt_path)   # CPU: RNG states must stay CPU tensors
+        except CheckpointError as exc:      # a resume point only: the run itself can be redone
+            ckpt, fresh_reason = None, f"unreadable: {exc}"
+        else:
+            fresh_reason = resume_mismatch(ckpt, cfg, digests)
         if fresh_reason is None and not resume_finished and int(ckpt["step"]) >= cfg.steps:
             fresh_reason = "the checkpoint is finished and the job reran"
         if fresh_reason is not None:
