@@ -38,7 +38,7 @@ def require_snakemake() -> str:
                  if os.environ.get("ECTLAB_SNAKEMAKE") else f"snakemake is not installed next to {sys.executable}")
         if under_ci():
             pytest.fail(f"{where}; the workflow tests cannot run, and under CI that is a failure, not a skip "
-                        "(install the project with its workflow extra into this interpreter's environment)",
+                        "(install the project into this interpreter's environment: pip install -c constraints.txt -e '.[test]')",
                         pytrace=False)
         pytest.skip(where)
     return exe

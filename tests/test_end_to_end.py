@@ -14,6 +14,8 @@ import pandas as pd
 import pytest
 from conftest import find_snakemake, require_snakemake
 
+pytestmark = pytest.mark.slow   # the smoke run and the runs that reuse it: `-m "not slow"` leaves them out
+
 REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = find_snakemake()
 

@@ -604,9 +604,8 @@ def test_dry_run_plans_every_paper_target(tmp_path):
     import shutil
     import subprocess
     import sys
-    exe = shutil.which("snakemake", path=str(__import__("pathlib").Path(sys.executable).parent))
-    if exe is None:
-        pytest.skip("snakemake not installed next to the interpreter")
+    from conftest import require_snakemake
+    exe = require_snakemake()                # skipped without snakemake; a failure under CI
     for item in ("Snakefile", "workflow", "config"):
         (shutil.copytree if (REPO / item).is_dir() else shutil.copy)(REPO / item, tmp_path / item)
     env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}

@@ -217,10 +217,9 @@ def test_evaluate_model_on_a_model_directory(tmp_path):
     assert list(t.achieved_cm) == [0.0, 8.0]
 
 
-@pytest.mark.skipif(shutil.which("snakemake", path=str(REPO / ".venv" / "bin")) is None
-                    and shutil.which("snakemake") is None, reason="snakemake not installed")
 def test_workflow_dry_run_plans_the_posgen_rules(tmp_path):
-    exe = shutil.which("snakemake", path=str(REPO / ".venv" / "bin")) or shutil.which("snakemake")
+    from conftest import require_snakemake
+    exe = require_snakemake()                # skipped without snakemake; a failure under CI
     for item in ("Snakefile", "workflow", "config"):
         (shutil.copytree if (REPO / item).is_dir() else shutil.copy)(REPO / item, tmp_path / item)
     env = dict(os.environ)

@@ -44,9 +44,8 @@ def test_every_table_and_figure_path_in_the_rules_is_registered():
 
 
 def test_dry_run_plans_every_registered_rule_and_file(tmp_path):
-    exe = shutil.which("snakemake", path=str(Path(sys.executable).parent))
-    if exe is None:
-        pytest.skip("snakemake not installed next to the interpreter")
+    from conftest import require_snakemake
+    exe = require_snakemake()                # skipped without snakemake; a failure under CI
     for item in ("Snakefile", "workflow", "config"):
         (shutil.copytree if (REPO / item).is_dir() else shutil.copy)(REPO / item, tmp_path / item)
     files = [p for a in ARTIFACTS.values() for p in a.files.values()]

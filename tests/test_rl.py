@@ -345,9 +345,8 @@ def test_rl_training_closure_holds_no_report_or_mech_module():
 
 
 def test_dry_run_plans_the_rl_jobs_and_all_leaves_them_out(tmp_path):
-    exe = shutil.which("snakemake", path=str(Path(sys.executable).parent))
-    if exe is None:
-        pytest.skip("snakemake not installed next to the interpreter")
+    from conftest import require_snakemake
+    exe = require_snakemake()                # skipped without snakemake; a failure under CI
     for item in ("Snakefile", "workflow", "config"):
         (shutil.copytree if (REPO / item).is_dir() else shutil.copy)(REPO / item, tmp_path / item)
     res = subprocess.run([exe, "-n", "rl", "--configfile", "config/smoke.yaml"], cwd=tmp_path, capture_output=True,

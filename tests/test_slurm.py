@@ -30,10 +30,10 @@ from conftest import find_snakemake
 REPO = Path(__file__).resolve().parents[1]
 OPT_IN = "ECTLAB_SLURM"
 
-pytestmark = pytest.mark.skipif(
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(
     os.environ.get(OPT_IN, "") != "1",
     reason=f"opt-in: set {OPT_IN}=1 to run profiles/slurm on a one-node SLURM cluster "
-           "(needs slurm-wlm, munge and snakemake-executor-plugin-slurm; docs/reproducibility.md)")
+           "(needs slurm-wlm, munge and snakemake-executor-plugin-slurm; docs/reproducibility.md)")]
 
 # The smallest target with a `train` and an `evaluate` job: one model's records on one
 # suite (its DAG: demos, counterparts, stored episodes, embeddings, subsets, pair index).
