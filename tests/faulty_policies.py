@@ -40,3 +40,26 @@ class FaultyPolicy:
 
 def faulty_policy(**kw) -> FaultyPolicy:
     return FaultyPolicy(**kw)
+
+
+class KillerPolicy:
+    """Holds the arm still for ``after`` calls of ``act``, then kills its own process with
+    SIGKILL inside the next one: a served policy whose server dies mid-episode (no close
+    frame, no traceback), as an out-of-memory kill or a crashed GPU driver would leave it."""
+
+    def __init__(self, after: int = 2, horizon: int = 4):
+        self.after, self.horizon, self.calls = int(after), int(horizon), 0
+
+    def act(self, obs, texts, keys=None):
+        import os
+        import signal
+        self.calls += 1
+        if self.calls > self.after:
+            os.kill(os.getpid(), signal.SIGKILL)
+        out = np.zeros((len(texts), self.horizon, 7))
+        out[..., 6] = -1.0
+        return out
+
+
+def killer_policy(**kw) -> KillerPolicy:
+    return KillerPolicy(**kw)

@@ -302,6 +302,9 @@ def test_api_key_healthz_and_message_size(served, monkeypatch):
 
 
 # ----------------------------------------------------------------------------- faults
+GARBAGE = b"\xc1\xc1 not msgpack \x00\xff"     # 0xc1 is never used by msgpack
+
+
 class FaultServer:
     """A raw protocol server: metadata, then ``ok`` good replies, then the fault."""
 
@@ -321,7 +324,7 @@ class FaultServer:
             await self.stop
 
     async def _handler(self, ws):
-        await ws.send(wire.packb({}))
+        await ws.send(GARBAGE if self.fault == "garbage_metadata" else wire.packb({}))
         n = 0
         async for data in ws:
             wire.unpackb(data)
@@ -344,6 +347,12 @@ class FaultServer:
                 await ws.send(wire.packb({"actions": bad}))
             elif self.fault == "nokey":
                 await ws.send(wire.packb({"action": np.zeros((4, 7))}))
+            elif self.fault == "garbage":
+                await ws.send(GARBAGE)
+            elif self.fault == "notamap":
+                await ws.send(wire.packb([1, 2, 3]))
+            elif self.fault == "ragged":                 # one row's chunk a step shorter than the other's
+                await ws.send(wire.packb({"actions": np.zeros((4 - n % 2, 7), np.float32)}))
 
     def close(self):
         self.loop.call_soon_threadsafe(lambda: self.stop.done() or self.stop.set_result(None))
@@ -356,6 +365,8 @@ class FaultServer:
     ("shape", r"a chunk of shape \(4, 6\), expected \(H, 7\)"),
     ("nan", r"non-finite values"),
     ("nokey", r"the reply has no 'actions' \(got \['action'\]\)"),
+    ("garbage", r"unreadable reply: WireError: not a msgpack message \(17 bytes, starting b'\\xc1\\xc1 not m'\): FormatError"),
+    ("notamap", r"the reply has no 'actions' \(got list\)"),
 ])
 def test_each_fault_stops_the_job_naming_server_episode_and_step(fault, match, episode_files, tmp_path):
     srv = FaultServer(fault, ok=2)
@@ -371,6 +382,112 @@ def test_each_fault_stops_the_job_naming_server_episode_and_step(fault, match, e
     assert msg.startswith(f"remote policy {srv.url}: episode goal/goal_01/id/0, step 2: "), msg
     assert re.search(match, msg, re.S), msg
     assert not out.exists()                     # no partial records
+
+
+def test_garbage_metadata_is_refused_at_connect():
+    srv = FaultServer("garbage_metadata")
+    try:
+        with pytest.raises(RemotePolicyError, match=rf"{srv.url}: unreadable metadata: WireError: not a msgpack message"):
+            RemotePolicy(srv.url).connect()
+    finally:
+        srv.close()
+
+
+def test_unequal_chunk_lengths_in_pipelined_mode_are_refused():
+    srv = FaultServer("ragged", ok=0)
+    keys = [("goal/goal_01/id/0", 3), ("goal/goal_01/id/1", 3)]
+    pol = RemotePolicy(srv.url, requests="pipelined", timeout=5)
+    try:
+        with pytest.raises(RemotePolicyError, match=rf"^remote policy {srv.url}: episode goal/goal_01/id/0, step 3: "
+                                                    r"chunks of different lengths \[3, 4\] in one lockstep batch$"):
+            pol.act(batch_obs(2), ["a", "b"], keys=keys)
+        assert pol._ws is None                       # the failed connection is closed, not reused
+    finally:
+        srv.close()
+
+
+@pytest.mark.parametrize("requests, n_files, where", [
+    ("batched", 1, "episode goal/goal_01/id/0, step 2"),         # killed in its third request (steps 0, 1 served)
+    ("pipelined", 2, "episode goal/goal_01/id/0, step 1"),       # two envs: killed in the third row's request
+])
+def test_a_server_killed_mid_episode_stops_the_job_at_once(requests, n_files, where, episode_files, tmp_path):
+    """The server process SIGKILLed inside a request (no close frame, no traceback): the job
+    stops with an error naming server, episode and step as soon as the socket drops (well
+    within the 60 s reply timeout), and leaves no records."""
+    import signal
+    env = {"PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")])}
+    proc, url, lines = _serve_subprocess(["--policy", "faulty_policies:killer_policy", "--kwargs", '{"after": 2}'], env)
+    out = tmp_path / "r.parquet"
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(RemotePolicyError) as ei:
+            X.evaluate_external(policy="ectlab.eval.remote:remote_policy",
+                                kwargs={"url": url, "timeout": 60, "requests": requests}, name="killed",
+                                episode_files=episode_files[:n_files], out_path=str(out), n_envs=n_files,
+                                horizon=HORIZON)
+        elapsed = time.monotonic() - t0
+        assert proc.wait(10) == -signal.SIGKILL
+    finally:
+        _stop(proc)
+    msg = str(ei.value)
+    assert msg.startswith(f"remote policy {url}: {where}: "), msg
+    assert re.search(r"the connection was lost mid-episode \(no close frame: the server process died or the network "
+                     r"failed\)", msg), msg
+    assert elapsed < 30, elapsed
+    assert not out.exists()
+
+
+def _bad_requests():
+    """(what, frame, what the server's traceback says): each a request the server must refuse."""
+    good = wire.KeyMap().encode(batch_obs(2), ["a", "b"], batched=True)
+    two_rows_for_three = {**good, wire.BATCH_KEY: 3}
+    one_key_for_two = {**good, wire.EPISODE_KEY: ["goal/goal_01/id/0"], wire.CHUNK_KEY: [0]}
+    prompt_string = {**good, "prompt": "ab"}                 # a batch of 2 with one string, not a list of 2
+    batch_not_a_count = {**good, wire.BATCH_KEY: "two"}
+    return [
+        ("text frame", "hello", r"WireError: a text frame is not a request \(send msgpack bytes\)"),
+        ("bad msgpack", GARBAGE, r"WireError: not a msgpack message \(17 bytes"),
+        ("truncated msgpack", wire.packb(good)[:-7], r"WireError: not a msgpack message"),
+        ("not a map", wire.packb([1, 2]), r"WireError: an observation must be a map, got list"),
+        ("batch of 3, rows of 2", wire.packb(two_rows_for_three), r"WireError: 'observation/image': leading dimension 2 for a batch of 3"),
+        ("episode keys for 1 of 2", wire.packb(one_key_for_two),
+         r"WireError: 'ectlab/episode' / 'ectlab/chunk' do not match the batch of 2"),
+        ("one prompt string for 2", wire.packb(prompt_string),
+         r"WireError: 'prompt': a batched request needs a list of 2 instructions, got str"),
+        ("batch not a count", wire.packb(batch_not_a_count),
+         r"WireError: 'ectlab/batch' must be a positive whole number, got 'two'"),
+    ]
+
+
+def test_bad_requests_get_a_traceback_and_the_server_keeps_serving(served):
+    """Each bad request is answered with its traceback (a text frame) and a 1011 close of that
+    connection only: a connection opened before them and a new one are served afterwards."""
+    from websockets.exceptions import ConnectionClosed
+    policy = Constant()
+    srv = served(policy)
+    keys = [("goal/goal_01/id/0", 0), ("goal/goal_01/id/1", 0)]
+    bystander = RemotePolicy(srv.url, requests="batched", timeout=10)
+    assert bystander.act(batch_obs(2), ["a", "b"], keys=keys).shape == (2, 4, 7)
+    bad = _bad_requests()
+    for what, frame, says in bad:
+        pol = RemotePolicy(srv.url, timeout=10)
+        pol.connect()
+        pol._ws.send(frame)
+        reply = pol._ws.recv(timeout=10)
+        assert isinstance(reply, str) and reply.startswith("Traceback") and re.search(says, reply), (what, reply)
+        with pytest.raises(ConnectionClosed) as ei:
+            pol._ws.recv(timeout=10)
+        assert ei.value.rcvd is not None and ei.value.rcvd.code == 1011, what
+        pol.close()
+    assert policy.calls == 1                                  # no bad request reached the policy
+    assert bystander.act(batch_obs(2), ["a", "b"], keys=[(k, 1) for k, _ in keys]).shape == (2, 4, 7)
+    assert RemotePolicy(srv.url).act(batch_obs(1), ["a"], keys=keys[:1]).shape == (1, 4, 7)
+    bystander.close()
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and sum("connection " in ln for ln in srv.lines) < len(bad) + 2:
+        time.sleep(0.05)
+    errors = [ln for ln in srv.lines if ", error: WireError: " in ln]
+    assert len(errors) == len(bad), srv.lines
 
 
 def test_a_failing_served_policy_sends_its_traceback(served):

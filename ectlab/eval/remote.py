@@ -18,10 +18,11 @@ first reply is read (any openpi server; replies come back in order on one connec
 Checks, each an error naming the server and, for a request, the episode and policy step
 (the episode's chunk index): the metadata's ``image_size`` and ``action_dim`` against the
 episodes (at ``reset``) and against ectlab's 7-d action; a reply that is an error string
-(the server's traceback), a connection closed mid-episode, no reply within ``timeout``
-seconds, a chunk that is not (H >= 1, 7) or has non-finite values.  The rollout stops at
-the first of them (:class:`RemotePolicyError`) and no records are written, so a rerun
-starts the job over.
+(the server's traceback) or not a msgpack message, a connection closed or lost (a killed
+server) mid-episode, no reply within ``timeout`` seconds, a chunk that is not (H >= 1, 7)
+or has non-finite values, chunks of unequal lengths in one lockstep batch.  The rollout
+stops at the first of them (:class:`RemotePolicyError`) and no records are written, so a
+rerun starts the job over.
 """
 from __future__ import annotations
 
@@ -223,13 +224,17 @@ class RemotePolicy:
                 replies.append(data)
         except ConnectionClosed as e:
             rc = e.rcvd
-            why = f"code {rc.code}" + (f", {rc.reason!r}" if rc.reason else "") if rc is not None else "no close frame"
-            if rc is not None and rc.code == 1009:
+            if rc is None:          # the socket dropped: a killed server process, a network failure
+                raise self._fail("the connection was lost mid-episode (no close frame: the server process died or "
+                                 "the network failed)", where[min(cur, len(where) - 1)]) from None
+            why = f"code {rc.code}" + (f", {rc.reason!r}" if rc.reason else "")
+            if rc.code == 1009:
                 why += "; the message is over the server's size limit (python -m ectlab.eval.serve --max-size)"
             raise self._fail(f"the server closed the connection mid-episode ({why})", where[min(cur, len(where) - 1)]) \
                 from None
         except OSError as e:
-            raise self._fail(f"connection lost: {type(e).__name__}: {e}", where[min(cur, len(where) - 1)]) from None
+            raise self._fail(f"the connection was lost mid-episode ({type(e).__name__}: {e}; the server process died "
+                             "or the network failed)", where[min(cur, len(where) - 1)]) from None
         return replies
 
     def _check(self, data: bytes, where: list[str], batch: int | None = None) -> np.ndarray:

@@ -97,8 +97,17 @@ def packb(obj) -> bytes:
 
 
 def unpackb(data: bytes):
-    """The object :func:`packb` packed (arrays come back read-only, without a copy)."""
-    return msgpack.unpackb(data, object_hook=_object_hook, raw=False)
+    """The object :func:`packb` packed (arrays come back read-only, without a copy); bytes that
+    are not such a message raise :class:`WireError` saying so (msgpack's own errors may have no
+    text at all)."""
+    try:
+        return msgpack.unpackb(data, object_hook=_object_hook, raw=False)
+    except WireError:
+        raise
+    except (ValueError, TypeError, KeyError, msgpack.UnpackException) as e:
+        head = bytes(data[:8]) if isinstance(data, (bytes, bytearray, memoryview)) else None
+        what = f"{len(data)} bytes, starting {head!r}" if head is not None else type(data).__name__
+        raise WireError(f"not a msgpack message ({what}): {type(e).__name__}" + (f": {e}" if str(e) else "")) from e
 
 
 # ----------------------------------------------------------------------------- key map
@@ -160,7 +169,10 @@ class KeyMap:
         if not isinstance(msg, Mapping):
             raise WireError(f"an observation must be a map, got {type(msg).__name__}")
         batched = BATCH_KEY in msg
-        b = int(msg[BATCH_KEY]) if batched else 1
+        b = msg[BATCH_KEY] if batched else 1
+        if isinstance(b, bool) or not isinstance(b, (int, np.integer)) or b < 1:
+            raise WireError(f"{BATCH_KEY!r} must be a positive whole number, got {b!r}")
+        b = int(b)
         missing = [k for k in self.keys if k not in msg]
         if missing:
             raise WireError(f"the observation lacks the key(s) {missing} (it has {sorted(msg)})")
@@ -169,6 +181,10 @@ class KeyMap:
         for k, v in self.keys.items():
             x = msg[k]
             if v == INSTRUCTION:
+                if batched and not (isinstance(x, (list, tuple)) or (isinstance(x, np.ndarray) and x.ndim == 1)):
+                    # (a string would split into characters)
+                    raise WireError(f"{k!r}: a batched request needs a list of {b} instructions, "
+                                    f"got {type(x).__name__}")
                 texts = [str(t) for t in (x if batched else [x])]
                 if len(texts) != b:
                     raise WireError(f"{k!r}: {len(texts)} instructions for a batch of {b}")
