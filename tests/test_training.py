@@ -645,3 +645,114 @@ def test_fault_hold_points_are_checked(monkeypatch):
         J.fault_hold("train_checkpoint", "")
     with pytest.raises(ValueError, match="unknown fault-hold point 'nowhere'"):
         J.fault_hold("nowhere", "")
+
+
+# A training process that writes every log row through to disk at once (as a full buffer
+# does in a long checkpoint interval) and stops after writing row ``argv[4]`` -- between two
+# checkpoints -- printing a line and waiting there to be killed.  The write-through writer
+# is set in the child process only, through the module's ``csv`` name.
+_HELD_MID_INTERVAL = """
+import csv, json, sys, time, types
+import numpy as np
+import ectlab.training.train
+from ectlab.training.config import TrainConfig
+T = sys.modules["ectlab.training.train"]       # the module (the package's name "train" is the function)
+hold = int(sys.argv[4])
+class Writer:
+    def __init__(self, f):
+        self.f, self.w = f, csv.writer(f)
+    def writerows(self, rows):
+        self.w.writerows(rows)
+    def writerow(self, row):
+        self.w.writerow(row)
+        self.f.flush()
+        if row[0] == hold:
+            print("holding after log row", hold, flush=True)
+            while True:
+                time.sleep(3600)
+T.csv = types.SimpleNamespace(reader=csv.reader, writer=Writer)
+cfg = TrainConfig.from_dict(json.load(open(sys.argv[1])))
+z = np.load(sys.argv[2])
+T.train(cfg, sys.argv[3], embeddings=dict(zip(z["texts"].tolist(), z["embeddings"])))
+"""
+
+
+def _kill_between_checkpoints(cfg, emb, tmp_path, out, hold):
+    """Run ``cfg`` into ``out`` in a child process, SIGKILL it once log row ``hold`` is on disk."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    (tmp_path / "cfg.json").write_text(json.dumps(cfg.to_dict()))
+    np.savez(tmp_path / "emb.npz", texts=np.array(list(emb)), embeddings=np.stack(list(emb.values())))
+    proc = subprocess.Popen([sys.executable, "-c", _HELD_MID_INTERVAL, str(tmp_path / "cfg.json"),
+                             str(tmp_path / "emb.npz"), str(out), str(hold)], env=dict(os.environ),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        seen, line = [], ""
+        while f"holding after log row {hold}" not in line:
+            line = proc.stdout.readline()
+            seen.append(line)
+            assert line or proc.poll() is None, "the training process ended without holding:\n" + "".join(seen)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+
+
+@pytest.mark.parametrize("validate", [False, True], ids=["log", "log_and_validation"])
+def test_kill9_between_checkpoints_trims_rows_past_the_checkpoint(demo_dir, emb, tmp_path, capsys, validate):
+    """SIGKILL between two checkpoints (update 3 of 6 checkpointed, log rows 4 and 5 -- and,
+    validating every update, validation row 4 -- already on disk): the next call resumes from
+    update 3 (not from scratch), drops the rows past it, rewrites them once, and ends
+    bit-identical to an uninterrupted run: weights, optimizer, RNG states, log.csv and
+    validation.json byte for byte."""
+    kw = dict(steps=6, checkpoint_every=3)
+    if validate:
+        kw.update(original_demos=(("demo_0", "demo_1"), ("demo_0",)), heldout_demos=(("demo_2",), ("demo_1",)),
+                  validate_every=1)
+    cfg = cfg_for(demo_dir, "standard", **kw)
+    straight = tmp_path / "straight"
+    train(cfg, straight, embeddings=emb)
+    out = tmp_path / "killed"
+    _kill_between_checkpoints(cfg, emb, tmp_path, out, hold=5)
+    assert load_checkpoint(out / "policy.pt")["step"] == 3
+    assert pd.read_csv(out / "log.csv")["step"].tolist() == [1, 2, 3, 4, 5]      # rows past the checkpoint
+    if validate:
+        assert [r["step"] for r in json.loads((out / "validation.json").read_text())] == [1, 2, 3, 4]
+    capsys.readouterr()
+    r = train(cfg, out, embeddings=emb)
+    printed = capsys.readouterr().out
+    assert f"{out / 'policy.pt'}: resumed from update 3 of 6" in printed and "from scratch" not in printed
+    assert r["start_step"] == 3 and r["end_step"] == 6 and r["fresh_reason"] is None
+    assert pd.read_csv(out / "log.csv")["step"].tolist() == [1, 2, 3, 4, 5, 6]
+    a, b = load_checkpoint(straight / "policy.pt"), load_checkpoint(out / "policy.pt")
+    for key in ("model", "ema", "optimizer", "scheduler", "step", "rng", "norm_stats"):
+        _assert_same_state(a[key], b[key])
+    assert (out / "log.csv").read_bytes() == (straight / "log.csv").read_bytes()
+    if validate:
+        assert [r["step"] for r in json.loads((out / "validation.json").read_text())] == [1, 2, 3, 4, 5, 6]
+        assert (out / "validation.json").read_bytes() == (straight / "validation.json").read_bytes()
+
+
+@pytest.mark.parametrize("cut", ["step_digit", "half_the_columns"])
+def test_a_torn_last_log_row_is_dropped_on_resume(demo_dir, emb, tmp_path, cut):
+    """A kill in the middle of writing row 11 (checkpoint at update 10) leaves a partial last
+    line without newline -- cut after its first digit ("1", which reads as a step <= 10) or
+    after half its columns; the resumed log is clean and equal, byte for byte, to an
+    uninterrupted run's."""
+    cfg = cfg_for(demo_dir, "standard", steps=12)
+    straight = tmp_path / "straight"
+    train(cfg, straight, embeddings=emb)
+    out = tmp_path / "torn"
+    assert train(cfg, out, embeddings=emb, max_steps=10)["end_step"] == 10
+    row11 = (straight / "log.csv").read_bytes().splitlines()[11]
+    assert row11.startswith(b"11,")
+    torn = row11[:1] if cut == "step_digit" else b",".join(row11.split(b",")[:3])
+    with (out / "log.csv").open("ab") as f:
+        f.write(torn)
+    r = train(cfg, out, embeddings=emb)
+    assert r["start_step"] == 10 and r["end_step"] == 12
+    assert pd.read_csv(out / "log.csv")["step"].tolist() == list(range(1, 13))
+    assert (out / "log.csv").read_bytes() == (straight / "log.csv").read_bytes()
+    _assert_same_state(load_checkpoint(straight / "policy.pt")["model"], load_checkpoint(out / "policy.pt")["model"])

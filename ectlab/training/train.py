@@ -142,7 +142,10 @@ def _write_json(path: Path, obj) -> None:
 
 
 def _trim_log(path: Path, upto: int) -> None:
-    """Keep the header and the rows with step <= upto (a resumed run rewrites the rest)."""
+    """Keep the header and the rows with step <= upto (a resumed run rewrites the rest).
+    A row with fewer fields than the header is a torn last line (the process was killed
+    while writing it, past the checkpoint) and is dropped too: cut inside its step
+    ("1" of "11") it would read as an earlier step."""
     if not path.exists():
         return
     with path.open() as f:
@@ -150,7 +153,7 @@ def _trim_log(path: Path, upto: int) -> None:
     if not rows:
         path.unlink()
         return
-    kept = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= upto]
+    kept = [rows[0]] + [r for r in rows[1:] if len(r) == len(rows[0]) and int(r[0]) <= upto]
     with path.open("w", newline="") as f:
         csv.writer(f).writerows(kept)
 
