@@ -756,3 +756,14 @@ def test_a_torn_last_log_row_is_dropped_on_resume(demo_dir, emb, tmp_path, cut):
     assert pd.read_csv(out / "log.csv")["step"].tolist() == list(range(1, 13))
     assert (out / "log.csv").read_bytes() == (straight / "log.csv").read_bytes()
     _assert_same_state(load_checkpoint(straight / "policy.pt")["model"], load_checkpoint(out / "policy.pt")["model"])
+
+
+def test_a_fresh_start_removes_an_earlier_runs_validation_rows(demo_dir, emb, tmp_path):
+    """A run that starts from scratch (no checkpoint, or one it may not resume) deletes an
+    earlier run's validation.json at once: else a kill before its first validation and a
+    resume would read the old run's rows back as its own."""
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "validation.json").write_text('[{"step": 1, "heldout_loss": 123.0}]')
+    r = train(cfg_for(demo_dir, steps=2), out, embeddings=emb, max_steps=1)
+    assert r["start_step"] == 0 and not (out / "validation.json").exists()

@@ -354,6 +354,8 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike, *, max_steps: int | None
 
     vset = None
     val_rows: list[dict] = []
+    if start == 0:          # a fresh run: an earlier run's rows must not be read back on a later resume
+        (out / VALIDATION).unlink(missing_ok=True)
     if cfg.heldout_demos is not None and any(cfg.heldout_demos):
         from .validation import build_validation_set
         vset = build_validation_set(cfg.original_files, cfg.heldout_demos, cfg.validation_pairs or cfg.pair_index,
