@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import glob
 import os
+import re
 from dataclasses import dataclass
 from datetime import datetime
 
@@ -63,13 +64,16 @@ def stage_of(rule: str) -> str:
     return "reports"
 
 
-# Benchmark path (relative to results/benchmarks/) -> the rule that writes it, first match
-# wins.  Used for benchmark files no given log names (e.g. jobs of earlier invocations);
+# Benchmark path pattern (relative to results/benchmarks/; matched from the start with
+# re.match) -> the rule that writes it, first match wins.  Used for benchmark files no given log names (e.g. jobs of earlier invocations);
 # tests/test_run_profile.py checks it against every `benchmark:` directive of the workflow.
 BENCHMARK_RULES = (
     ("demos/", "demos"),
     ("counterparts/", "counterparts"),
+    ("object_counterparts/", "object_counterparts"),
+    ("eval_episodes/[^/]*_posgen_", "posgen_episodes"),
     ("eval_episodes/", "eval_episodes"),
+    ("posgen/", "posgen_eval"),
     ("oracle/", "oracle_suite"),
     ("embed_instructions.tsv", "embed_instructions"),
     ("train/", "train"),
@@ -97,8 +101,8 @@ BENCHMARK_RULES = (
 def rule_for_benchmark(relpath: str) -> str:
     """The rule that writes benchmark file `relpath` (relative to results/benchmarks/)."""
     relpath = relpath.replace(os.sep, "/")
-    for prefix, rule in BENCHMARK_RULES:
-        if relpath.startswith(prefix):
+    for pattern, rule in BENCHMARK_RULES:
+        if re.match(pattern, relpath):
             return rule
     return "unknown"
 
